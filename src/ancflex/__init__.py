@@ -1,0 +1,16 @@
+"""ancflex: extremely flexible multibody systems with ANCF and Craig-Bampton reduction.
+
+The data flow is one way: scenario -> model -> (reduced model) -> solver -> results -> figures.
+"""
+from .errors import AncflexError, ConvergenceError, InputError, ScenarioError, SingularSystemError
+from .materials import Material
+from .mesh import rectangular_plate
+from .model import Body, Model
+from .solvers import modal_analysis, solve_static
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AncflexError", "ConvergenceError", "InputError", "ScenarioError", "SingularSystemError",
+    "Material", "Model", "Body", "rectangular_plate", "modal_analysis", "solve_static",
+]

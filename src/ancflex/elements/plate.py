@@ -1,0 +1,307 @@
+"""The 48-DOF bicubic ANCF thin plate (seed eqs. 1-6).
+
+Each of the four nodes carries ``r, r_x, r_y, r_xy`` (12 coordinates); each component of
+``r(x, y)`` is interpolated by the same 16 bicubic Hermite (Bogner-Fox-Schmit) functions,
+products of 1D cubic Hermite functions in ``x in [0, a]`` and ``y in [0, b]``.
+
+Energy (Kirchhoff), split as in the seed into a constant and a nonlinear part:
+
+.. math::
+
+    U_\\kappa = \\frac12 \\int D\\,(r_{xx}\\cdot r_{xx} + r_{yy}\\cdot r_{yy}
+               + 2\\nu\\, r_{xx}\\cdot r_{yy} + 2(1-\\nu)\\, r_{xy}\\cdot r_{xy})\\,dA,
+    \\qquad D = \\frac{E h^3}{12(1-\\nu^2)}
+
+(linearised curvatures; constant stiffness ``K_kappa = k ⊗ I_3``), and the Green-Lagrange
+membrane energy
+
+.. math::
+
+    U_\\varepsilon = \\frac12 \\int h\\, \\varepsilon^T C\\, \\varepsilon\\,dA, \\quad
+    \\varepsilon = (\\tfrac12(G_{xx} - G^0_{xx}),\\ \\tfrac12(G_{yy} - G^0_{yy}),\\ G_{xy} - G^0_{xy}),
+    \\quad G = [r_x, r_y]^T [r_x, r_y]
+
+with plane-stress ``C = E/(1-nu^2) [[1, nu, 0], [nu, 1, 0], [0, 0, (1-nu)/2]]``.  ``G^0`` is the
+metric of the reference configuration, so the reference is stress free whatever its
+parameterisation (for a flat plate with unit orthogonal gradients ``G^0 = I`` and these are
+the seed's strains).  Its force ``Q_eps(q)`` is cubic in q.
+
+Quadrature: the membrane integrand has degree 12 in each direction for the product of two
+strains, so a 7 x 7 Gauss rule integrates ``U_eps`` exactly; that is the default
+(``quadrature=7``).  ``M``, ``K_kappa`` and loads use an exact 4 x 4 rule.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DimensionError, InputError
+from ..materials import Material
+from ._hermite import gauss_legendre, hermite
+from .base import ElementFamily
+
+#: (ix, iy) of the four nodes, counter-clockwise from (0, 0)
+NODE_CORNERS = ((0, 0), (1, 0), (1, 1), (0, 1))
+#: (x-slope?, y-slope?) of the four coordinate kinds per node
+KIND_SLOPES = ((0, 0), (1, 0), (0, 1), (1, 1))
+DEFAULT_QUADRATURE = 7
+_CHUNK = 256  # elements per batch in the tangent: bounds memory at (chunk, 147, 48) floats
+
+
+def _bicubic(xi: np.ndarray, eta: np.ndarray, a: float, b: float) -> dict[str, np.ndarray]:
+    """Shape functions and derivatives at the tensor grid xi x eta; arrays (npts, 16)."""
+    Hx, Hx_x, Hx_xx = hermite(xi, a)
+    Hy, Hy_y, Hy_yy = hermite(eta, b)
+    cols = []
+    for ix, iy in NODE_CORNERS:
+        for sx, sy in KIND_SLOPES:
+            cols.append((2 * ix + sx, 2 * iy + sy))
+    ix = np.array([c[0] for c in cols])
+    iy = np.array([c[1] for c in cols])
+
+    def outer(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        return (fx[:, None, ix] * fy[None, :, iy]).reshape(-1, 16)
+
+    return {
+        "N": outer(Hx, Hy), "N_x": outer(Hx_x, Hy), "N_y": outer(Hx, Hy_y),
+        "N_xx": outer(Hx_xx, Hy), "N_yy": outer(Hx, Hy_yy), "N_xy": outer(Hx_x, Hy_y),
+    }
+
+
+def _grid_rule(n: int, a: float, b: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x, w = gauss_legendre(n)
+    W = (w[:, None] * w[None, :]).ravel() * a * b
+    return x, x, W
+
+
+class Plate(ElementFamily):
+    """Bicubic ANCF thin plates, batched.
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (nel, 16, 3)
+        Reference nodal coordinates (node-major: node, kind ``r, r_x, r_y, r_xy``).
+    size : ndarray, shape (nel, 2)
+        Element side lengths ``(a, b)`` in the plate's parameter plane [m].
+    material : Material
+    thickness : float
+        Plate thickness ``h`` [m].
+    quadrature : int
+        Gauss points per direction for the membrane force (default 7: exact).
+    """
+
+    dim = 3
+    nnodes = 4
+    dofnames = ("r", "r_x", "r_y", "r_xy")
+
+    def __init__(self, X0: np.ndarray, size: np.ndarray, material: Material, thickness: float,
+                 *, quadrature: int = DEFAULT_QUADRATURE):
+        X0 = np.asarray(X0, dtype=float)
+        size = np.asarray(size, dtype=float)
+        if X0.ndim != 3 or X0.shape[1:] != (16, 3):
+            raise DimensionError(f"plate X0 must have shape (nel, 16, 3), got {X0.shape}")
+        if size.shape != (X0.shape[0], 2):
+            raise DimensionError(f"plate size must have shape ({X0.shape[0]}, 2), got {size.shape}")
+        if not np.all(np.isfinite(size)) or np.any(size <= 0):
+            raise InputError("plate element sizes (a, b) must be positive; check the mesh")
+        thickness = float(thickness)
+        if not np.isfinite(thickness) or thickness <= 0:
+            raise InputError(f"plate thickness must be positive, got {thickness!r}")
+        if int(quadrature) < 1:
+            raise InputError(f"plate quadrature must be >= 1 Gauss point per direction, got {quadrature}")
+        self.X0 = X0
+        self.nel = X0.shape[0]
+        self.size = size
+        self.material = material
+        self.h = thickness
+        self.quadrature = int(quadrature)
+        E, nu = material.E, material.nu
+        self.D = E * thickness**3 / (12.0 * (1.0 - nu**2))
+        Cm = E * thickness / (1.0 - nu**2)
+        self.C = Cm * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
+        self._Lc = np.linalg.cholesky(self.C)  # C = Lc Lc^T
+        # group elements by size so that shape-function tables are shared (uniform meshes: 1 group)
+        sizes, self._group = np.unique(np.round(size, 14), axis=0, return_inverse=True)
+        self._group = self._group.ravel()
+        self._tables = []
+        for a, b in sizes:
+            xi, eta, W = _grid_rule(self.quadrature, a, b)
+            f = _bicubic(xi, eta, a, b)
+            self._tables.append((np.stack([f["N_x"], f["N_y"]]), W))  # (2, ngp, 16), (ngp,)
+        self._sizes = sizes
+        self._G0 = np.empty((self.nel, self.quadrature**2, 2, 2))
+        for gi, idx in self._groups():
+            Dn, _ = self._tables[gi]
+            R0 = np.einsum("dgs,esi->egdi", Dn, X0[idx])
+            self._G0[idx] = np.einsum("egdi,egfi->egdf", R0, R0)
+        self._m = self._k = self._mv = None
+
+    @classmethod
+    def from_block(cls, X0: np.ndarray, size: np.ndarray, material: Material, *, thickness: float,
+                   quadrature: int = DEFAULT_QUADRATURE) -> "Plate":
+        """Build from a mesh block (used by :meth:`ancflex.model.Model.add_mesh`)."""
+        return cls(X0, size, material, thickness, quadrature=quadrature)
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _groups(self):
+        if len(self._tables) == 1:
+            yield 0, slice(None)
+        else:
+            for gi in range(len(self._tables)):
+                yield gi, np.flatnonzero(self._group == gi)
+
+    def _constant_tables(self):
+        out = []
+        for a, b in self._sizes:
+            xi, eta, W = _grid_rule(4, a, b)
+            out.append((_bicubic(xi, eta, a, b), W))
+        return out
+
+    # -- constant part -----------------------------------------------------------------------
+    def scalar_mass(self) -> np.ndarray:
+        if self._m is None:
+            self._fill_constant()
+        return self._m
+
+    def scalar_stiffness(self) -> np.ndarray:
+        if self._k is None:
+            self._fill_constant()
+        return self._k
+
+    def mass_vector(self) -> np.ndarray:
+        if self._mv is None:
+            self._fill_constant()
+        return self._mv
+
+    def _fill_constant(self) -> None:
+        rho, nu, h, D = self.material.rho, self.material.nu, self.h, self.D
+        m = np.empty((self.nel, 16, 16))
+        k = np.empty((self.nel, 16, 16))
+        mv = np.empty((self.nel, 16))
+        for gi, (f, W) in enumerate(self._constant_tables()):
+            idx = slice(None) if len(self._tables) == 1 else self._group == gi
+            N, Nxx, Nyy, Nxy = f["N"], f["N_xx"], f["N_yy"], f["N_xy"]
+            m[idx] = rho * h * np.einsum("g,ga,gb->ab", W, N, N)
+            k[idx] = D * (np.einsum("g,ga,gb->ab", W, Nxx, Nxx) + np.einsum("g,ga,gb->ab", W, Nyy, Nyy)
+                          + nu * (np.einsum("g,ga,gb->ab", W, Nxx, Nyy) + np.einsum("g,ga,gb->ab", W, Nyy, Nxx))
+                          + 2.0 * (1.0 - nu) * np.einsum("g,ga,gb->ab", W, Nxy, Nxy))
+            mv[idx] = rho * h * np.einsum("g,ga->a", W, N)
+        self._m, self._k, self._mv = m, k, mv
+
+    # -- nonlinear membrane part -------------------------------------------------------------
+    def _strain_stress(self, Dn: np.ndarray, X: np.ndarray, G0: np.ndarray):
+        R = np.einsum("dgs,esi->egdi", Dn, X)             # (e, g, 2, 3): r_x, r_y
+        G = np.einsum("egdi,egfi->egdf", R, R)
+        Ev = np.stack([0.5 * (G[..., 0, 0] - G0[..., 0, 0]), 0.5 * (G[..., 1, 1] - G0[..., 1, 1]),
+                       G[..., 0, 1] - G0[..., 0, 1]], axis=-1)   # Voigt, engineering shear
+        n = Ev @ self.C.T                                   # membrane forces per unit length
+        return R, Ev, n
+
+    def nonlinear_energy(self, X: np.ndarray) -> np.ndarray:
+        X = self._check(X)
+        U = np.empty(self.nel)
+        for gi, idx in self._groups():
+            Dn, W = self._tables[gi]
+            _, Ev, n = self._strain_stress(Dn, X[idx], self._G0[idx])
+            U[idx] = 0.5 * np.einsum("g,egv,egv->e", W, Ev, n)
+        return U
+
+    def nonlinear_force(self, X: np.ndarray) -> np.ndarray:
+        X = self._check(X)
+        Q = np.empty_like(X)
+        for gi, idx in self._groups():
+            Dn, W = self._tables[gi]
+            Q[idx] = self._force(Dn, W, *self._strain_stress(Dn, X[idx], self._G0[idx]))[0]
+        return Q
+
+    @staticmethod
+    def _force(Dn, W, R, Ev, n):
+        S = np.empty(n.shape[:-1] + (2, 2))
+        S[..., 0, 0], S[..., 1, 1] = n[..., 0], n[..., 1]
+        S[..., 0, 1] = S[..., 1, 0] = n[..., 2]
+        P = np.einsum("egdf,egfi->egdi", S, R) * W[None, :, None, None]
+        return np.einsum("dgs,egdi->esi", Dn, P), S
+
+    def nonlinear_force_and_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = self._check(X)
+        Q = np.empty_like(X)
+        K = np.empty((self.nel, 16, 3, 16, 3))
+        eye = np.eye(3)
+        for gi, gidx in self._groups():
+            Dn, W = self._tables[gi]
+            sqW = np.sqrt(W)
+            ids = np.arange(self.nel)[gidx]
+            for start in range(0, ids.size, _CHUNK):
+                idx = ids[start:start + _CHUNK]
+                R, Ev, n = self._strain_stress(Dn, X[idx], self._G0[idx])
+                Q[idx], S = self._force(Dn, W, R, Ev, n)
+                # geometric (initial-stress) part: scalar, times I_3
+                WD = Dn * W[None, :, None]
+                Kg = np.einsum("dga,egdf,fgb->eab", WD, S, Dn, optimize=True)
+                # material part: B^T C B with B rows (eps_xx, eps_yy, gamma_xy)
+                B = np.empty((idx.size, Dn.shape[1], 3, 16, 3))
+                B[:, :, 0] = Dn[0][None, :, :, None] * R[:, :, None, 0, :]
+                B[:, :, 1] = Dn[1][None, :, :, None] * R[:, :, None, 1, :]
+                B[:, :, 2] = (Dn[0][None, :, :, None] * R[:, :, None, 1, :]
+                              + Dn[1][None, :, :, None] * R[:, :, None, 0, :])
+                Bt = np.einsum("vw,egvaj->egwaj", self._Lc, B) * sqW[None, :, None, None, None]
+                Bt = Bt.reshape(idx.size, -1, 48)
+                Km = np.matmul(Bt.transpose(0, 2, 1), Bt).reshape(idx.size, 16, 3, 16, 3)
+                Km += Kg[:, :, None, :, None] * eye[None, None, :, None, :]
+                K[idx] = Km
+        return Q, K
+
+    def pressure_force_and_tangent(self, X: np.ndarray, p: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Follower pressure ``p`` [Pa] on the current surface: ``Q_a = ∫ p N_a (r_x × r_y) dA``.
+
+        ``p`` acts along ``r_x × r_y`` (the current normal times the area stretch).  Returns the
+        generalized force (nel, 16, 3) and its derivative ``dQ/dq`` (nel, 16, 3, 16, 3).
+        """
+        X = self._check(X)
+        p = np.broadcast_to(np.asarray(p, dtype=float), (self.nel,))
+        Q = np.empty_like(X)
+        K = np.empty((self.nel, 16, 3, 16, 3))
+        for gi, (f, W) in enumerate(self._constant_tables_q()):
+            idx = slice(None) if len(self._tables) == 1 else self._group == gi
+            N, Nx, Ny = f["N"], f["N_x"], f["N_y"]
+            rx = np.einsum("gs,esi->egi", Nx, X[idx])
+            ry = np.einsum("gs,esi->egi", Ny, X[idx])
+            nrm = np.cross(rx, ry)
+            pw = p[idx][:, None] * W[None, :]
+            Q[idx] = np.einsum("eg,ga,egi->eai", pw, N, nrm)
+            # d(rx × ry) = Nx_b (dX_b × ry) + Ny_b (rx × dX_b) = (-Nx_b [ry]x + Ny_b [rx]x) dX_b
+            K[idx] = (np.einsum("eg,ga,gb,egij->eaibj", pw, N, Nx, -_skew(ry))
+                      + np.einsum("eg,ga,gb,egij->eaibj", pw, N, Ny, _skew(rx)))
+        return Q, K
+
+    def _constant_tables_q(self):
+        # degree of N * (r_x × r_y) is 3 + 2 + 3 = 8 in x: a 5-point rule integrates it exactly
+        out = []
+        for a, b in self._sizes:
+            xi, eta, W = _grid_rule(5, a, b)
+            out.append((_bicubic(xi, eta, a, b), W))
+        return out
+
+    def points(self, X: np.ndarray, n: int = 5) -> np.ndarray:
+        """Positions on an ``n x n`` grid of each element (x fastest), shape (nel, n*n, 3)."""
+        X = self._check(X)
+        t = np.linspace(0.0, 1.0, n)
+        out = np.empty((self.nel, n * n, 3))
+        for gi, idx in self._groups():
+            a, b = self._sizes[gi]
+            N = _bicubic(t * 1.0, t * 1.0, a, b)["N"]   # evaluated at xi, eta in [0,1]
+            out[idx] = np.einsum("ps,esi->epi", N.reshape(n, n, 16).transpose(1, 0, 2).reshape(-1, 16), X[idx])
+        return out
+
+    def _check(self, X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.shape != (self.nel, 16, 3):
+            raise DimensionError(f"plate coordinates must have shape ({self.nel}, 16, 3), got {X.shape}")
+        return X
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S

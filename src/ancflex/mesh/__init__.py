@@ -1,0 +1,5 @@
+"""Mesh builders: nodes with coordinate kinds, element blocks, named node sets."""
+from .base import ElementBlock, Mesh
+from .plate import rectangular_plate
+
+__all__ = ["ElementBlock", "Mesh", "rectangular_plate"]

@@ -1,0 +1,472 @@
+"""Nodes, coordinates, element groups and sparse assembly: the full ANCF model.
+
+Coordinates
+-----------
+Every node carries a tuple of coordinate kinds (``r``, ``r_x``, ``r_y``, ``r_z``, ``r_xy``);
+each (node, kind) pair is one *scalar coordinate* ``s`` holding a ``dim``-vector, and the
+global coordinate of component ``i`` is ``s * dim + i``.  Because every component is
+interpolated by the same scalar functions, the constant matrices are Kronecker products
+``M = m ⊗ I_dim`` and ``K_c = k ⊗ I_dim`` of scalar matrices ``m``, ``k`` over scalar
+coordinates (the seed's ``I_3 ⊗ k`` in component-major order).  The element-to-system map (the
+seed's "velocity transformation matrix") is the integer connectivity ``scalar_conn``.
+
+Equation of motion
+------------------
+.. math::
+
+    M \\ddot q + D \\dot q + K_c (q - q_0) + Q_{nl}(q) + C_q^T \\lambda = Q_{ext}(t, q),
+    \\qquad C(q, t) = 0.
+
+``Model`` implements :class:`ancflex.system.MechanicalSystem`.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from .constraints.base import Constraint, CoordinateConstraint
+from .elements.base import ElementFamily
+from .errors import DimensionError, InputError
+from .loads import GradientMoment, Load
+from .materials import Material
+from .mesh.base import Mesh
+
+#: family name -> (module, class); each class is built as ``cls.from_block(X0, size, material, **params)``
+FAMILIES = {
+    "plate": ("ancflex.elements.plate", "Plate"),
+    "cable": ("ancflex.elements.cable", "Cable"),
+    "beam3d": ("ancflex.elements.beam3d", "Beam3D"),
+}
+
+
+def family_class(name: str) -> type[ElementFamily]:
+    if name not in FAMILIES:
+        raise InputError(f"unknown element family '{name}'; known: {', '.join(sorted(FAMILIES))}")
+    mod, cls = FAMILIES[name]
+    return getattr(importlib.import_module(mod), cls)
+
+
+@dataclass
+class ElementGroup:
+    """A family instance with its connectivity into the scalar coordinates."""
+
+    family: ElementFamily
+    scalar_conn: np.ndarray   # (nel, nshape) scalar coordinate indices
+    body: str
+    # filled by Model.finalize: positions of each (e, a, b) block in the global block pattern
+    block_map: np.ndarray | None = None
+
+
+@dataclass
+class Body:
+    """A flexible body added from a mesh: its nodes (global ids) and named node sets."""
+
+    name: str
+    model: "Model"
+    nodes: np.ndarray
+    node_sets: dict[str, np.ndarray] = field(default_factory=dict)
+    groups: list[int] = field(default_factory=list)
+
+    def node_set(self, name: str) -> np.ndarray:
+        if name not in self.node_sets:
+            raise InputError(f"body '{self.name}' has no node set '{name}'; it has: "
+                             f"{', '.join(sorted(self.node_sets))}")
+        ids = self.node_sets[name]
+        if ids.size == 0:
+            raise InputError(f"node set '{name}' of body '{self.name}' is empty")
+        return ids
+
+    def dofs(self, nodes, kinds=("r",), components=None) -> np.ndarray:
+        """Global coordinates of ``nodes`` (a set name or global ids) for ``kinds``."""
+        ids = self.node_set(nodes) if isinstance(nodes, str) else np.asarray(nodes, dtype=int).ravel()
+        return self.model.dofs(ids, kinds, components)
+
+
+class Model:
+    """A full ANCF model: bodies, elements, loads, constraints; assembly on a fixed pattern.
+
+    Parameters
+    ----------
+    dim : int
+        Spatial dimension, 2 (planar) or 3.
+    """
+
+    def __init__(self, dim: int = 3):
+        if dim not in (2, 3):
+            raise InputError(f"model dim must be 2 or 3, got {dim!r}")
+        self.dim = dim
+        self.node_kinds: list[tuple[str, ...]] = []
+        self._node_first: list[int] = []      # first scalar coordinate of each node
+        self._ref_chunks: list[np.ndarray] = []
+        self.nscalar = 0
+        self.groups: list[ElementGroup] = []
+        self.bodies: dict[str, Body] = {}
+        self.constraint_set: list[Constraint] = []
+        self.loads: list[Load] = []
+        self.point_masses: list[tuple[int, float]] = []
+        self.gravity = np.zeros(dim)
+        self.rayleigh = (0.0, 0.0)      # D = alpha M + beta K_c
+        self.extra_forces: list = []    # objects with force(t,q,v) and jacobians(t,q,v) (drag etc.)
+        self._v0: np.ndarray | None = None
+        self._q0_override: np.ndarray | None = None
+        self._final = False
+
+    # -- building ------------------------------------------------------------------------------
+    def add_nodes(self, kinds: tuple[str, ...], coords: np.ndarray) -> np.ndarray:
+        """Add nodes carrying ``kinds`` with reference coordinates (n, len(kinds), dim)."""
+        coords = np.asarray(coords, dtype=float)
+        if coords.ndim != 3 or coords.shape[1:] != (len(kinds), self.dim):
+            raise DimensionError(f"node coords must have shape (n, {len(kinds)}, {self.dim}), got {coords.shape}")
+        self._check_open()
+        first = len(self.node_kinds)
+        for i in range(coords.shape[0]):
+            self.node_kinds.append(tuple(kinds))
+            self._node_first.append(self.nscalar + i * len(kinds))
+        self.nscalar += coords.shape[0] * len(kinds)
+        self._ref_chunks.append(coords.reshape(-1, self.dim))
+        return np.arange(first, first + coords.shape[0])
+
+    def scalar_index(self, node: int, kind: str) -> int:
+        kinds = self.node_kinds[node]
+        if kind not in kinds:
+            raise InputError(f"node {node} has no coordinate '{kind}' (it carries {kinds})")
+        return self._node_first[node] + kinds.index(kind)
+
+    def dofs(self, nodes, kinds=("r",), components=None) -> np.ndarray:
+        """Global coordinate indices of ``nodes`` x ``kinds`` x ``components``."""
+        nodes = np.atleast_1d(np.asarray(nodes, dtype=int))
+        if isinstance(kinds, str):
+            kinds = (kinds,)
+        comps = range(self.dim) if components is None else np.atleast_1d(components)
+        for c in comps:
+            if not 0 <= int(c) < self.dim:
+                raise InputError(f"component {c} out of range for a {self.dim}D model")
+        out = [self.scalar_index(int(n), k) * self.dim + int(c) for n in nodes for k in kinds for c in comps]
+        return np.asarray(out, dtype=int)
+
+    def add_mesh(self, mesh: Mesh, *, material: Material, name: str | None = None,
+                 **params) -> Body:
+        """Add a flexible body: the mesh's nodes and one element group per block.
+
+        ``params`` go to the family (e.g. ``thickness=`` and ``quadrature=`` for plates).
+        """
+        if mesh.dim != self.dim:
+            raise DimensionError(f"a {mesh.dim}D mesh cannot go into a {self.dim}D model")
+        if not isinstance(material, Material):
+            raise InputError("material must be an ancflex.Material")
+        name = name or f"body{len(self.bodies)}"
+        if name in self.bodies:
+            raise InputError(f"a body named '{name}' exists already")
+        nodes = self.add_nodes(mesh.kinds, mesh.coords)
+        body = Body(name, self, nodes, {k: nodes[v] for k, v in mesh.node_sets.items()})
+        ref = self.reference_coordinates_scalar()
+        for blk in mesh.blocks:
+            cls = family_class(blk.family)
+            gnodes = nodes[np.asarray(blk.nodes, dtype=int)]
+            conn = np.array([[self.scalar_index(n, k) for n in row for k in blk.kinds] for row in gnodes],
+                            dtype=int)
+            X0 = ref[conn]                                       # (nel, nshape, dim)
+            fam = cls.from_block(X0, blk.size, material, **params)
+            self.groups.append(ElementGroup(fam, conn, name))
+            body.groups.append(len(self.groups) - 1)
+        self.bodies[name] = body
+        return body
+
+    def add_point_mass(self, node: int, mass: float) -> None:
+        """A lumped mass at a node's position coordinate (a rigid particle when alone)."""
+        if not float(mass) > 0:
+            raise InputError(f"point mass must be positive, got {mass}")
+        self._check_open()
+        self.point_masses.append((int(node), float(mass)))
+
+    def set_gravity(self, g) -> None:
+        g = np.asarray(g, dtype=float)
+        if g.shape != (self.dim,):
+            raise DimensionError(f"gravity must have {self.dim} components, got shape {g.shape}")
+        self.gravity = g
+        if self._final:
+            self._refresh_gravity()
+
+    def add_load(self, load: Load) -> Load:
+        self.loads.append(load)
+        return load
+
+    def add_nodal_force(self, node: int, F, amplitude=None) -> Load:
+        F = np.asarray(F, dtype=float)
+        if F.shape != (self.dim,):
+            raise DimensionError(f"nodal force needs {self.dim} components")
+        vec = np.zeros(self.ndof)
+        vec[self.dofs([node], ("r",))] = F
+        return self.add_load(Load(vec, amplitude, name=f"force@{node}"))
+
+    def add_nodal_moment(self, node: int, moment, kind: str = "r_x", amplitude=None) -> Load:
+        """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`)."""
+        return self.add_load(GradientMoment(self.dofs([node], (kind,)), moment, amplitude,
+                                            name=f"moment@{node}"))
+
+    def add_constraint(self, c: Constraint) -> Constraint:
+        if isinstance(c, CoordinateConstraint) and c.values is None and c.motion is None:
+            c.values = self.reference_coordinates()[c.dofs()]
+        self.constraint_set.append(c)
+        return c
+
+    def fix(self, nodes, kinds=("r",), components=None, name: str = "") -> CoordinateConstraint:
+        """Fix coordinates at their reference values: a pin is ``kinds=("r",)``, a clamp all kinds."""
+        return self.add_constraint(CoordinateConstraint(self.dofs(nodes, kinds, components), name=name))
+
+    def set_initial_velocity(self, v0: np.ndarray) -> None:
+        v0 = np.asarray(v0, dtype=float)
+        if v0.shape != (self.ndof,):
+            raise DimensionError(f"initial velocity must have shape ({self.ndof},)")
+        self._v0 = v0.copy()
+
+    def set_initial_coordinates(self, q0: np.ndarray) -> None:
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape != (self.ndof,):
+            raise DimensionError(f"initial coordinates must have shape ({self.ndof},)")
+        self._q0_override = q0.copy()
+
+    def _check_open(self) -> None:
+        if self._final:
+            raise InputError("the model is already assembled; add nodes and masses before solving")
+
+    # -- assembly -----------------------------------------------------------------------------
+    @property
+    def ndof(self) -> int:
+        return self.nscalar * self.dim
+
+    def reference_coordinates_scalar(self) -> np.ndarray:
+        if not self._ref_chunks:
+            return np.zeros((0, self.dim))
+        return np.concatenate(self._ref_chunks, axis=0)
+
+    def reference_coordinates(self) -> np.ndarray:
+        """``q0``: the stress-free reference, shape (ndof,)."""
+        return self.reference_coordinates_scalar().ravel()
+
+    def finalize(self) -> None:
+        """Assemble the constant matrices and the block pattern of the tangent (once)."""
+        if self._final:
+            return
+        if self.nscalar == 0:
+            raise InputError("the model has no nodes; add a mesh first")
+        ns, d = self.nscalar, self.dim
+        self.q_ref = self.reference_coordinates()
+        rows, cols, mdat, kdat = [], [], [], []
+        mvec = np.zeros(ns)
+        for g in self.groups:
+            c = g.scalar_conn
+            nsh = c.shape[1]
+            rows.append(np.repeat(c, nsh, axis=1).ravel())
+            cols.append(np.tile(c, (1, nsh)).ravel())
+            mdat.append(g.family.scalar_mass().ravel())
+            kdat.append(g.family.scalar_stiffness().ravel())
+            np.add.at(mvec, c.ravel(), g.family.mass_vector().ravel())
+        for node, mass in self.point_masses:
+            s = self.scalar_index(node, "r")
+            rows.append(np.array([s]))
+            cols.append(np.array([s]))
+            mdat.append(np.array([mass]))
+            kdat.append(np.array([0.0]))
+            mvec[s] += mass
+        if rows:
+            r, c = np.concatenate(rows), np.concatenate(cols)
+        else:
+            r = c = np.zeros(0, dtype=int)
+        m = sp.csr_array((np.concatenate(mdat) if mdat else [], (r, c)), shape=(ns, ns))
+        k = sp.csr_array((np.concatenate(kdat) if kdat else [], (r, c)), shape=(ns, ns))
+        m.sum_duplicates()
+        k.sum_duplicates()
+        self.m_scalar, self.k_scalar, self.mass_vector_scalar = m, k, mvec
+        eye = sp.identity(d, format="csr")
+        self._M = sp.csr_array(sp.kron(m, eye, format="csr"))
+        self._Kc = sp.csr_array(sp.kron(k, eye, format="csr"))
+        # block pattern: union of all element (a, b) pairs plus the mass pattern
+        patt = sp.csr_array((np.ones(r.size), (r, c)), shape=(ns, ns))
+        patt.sum_duplicates()
+        patt.sort_indices()
+        self._indptr, self._indices = patt.indptr.copy(), patt.indices.copy()
+        nnzb = self._indices.size
+        lookup = sp.csr_array((np.arange(nnzb, dtype=float) + 1.0, self._indices, self._indptr), shape=(ns, ns))
+        for g in self.groups:
+            cc = g.scalar_conn
+            nsh = cc.shape[1]
+            rr = np.repeat(cc, nsh, axis=1).ravel()
+            co = np.tile(cc, (1, nsh)).ravel()
+            g.block_map = (np.asarray(lookup[rr, co]).ravel() - 1).astype(np.int64)
+        allmap = (np.concatenate([g.block_map for g in self.groups]) if self.groups
+                  else np.zeros(0, dtype=np.int64))
+        self._perm = np.argsort(allmap, kind="stable")
+        sorted_map = allmap[self._perm]
+        self._present = np.unique(sorted_map)
+        self._starts = np.searchsorted(sorted_map, self._present)
+        # K_c in the block layout, so K_c + K_t is one add on the block data
+        kb = np.zeros(nnzb)
+        kb_csr = sp.csr_array(k)
+        kb_csr.sort_indices()
+        kk = sp.csr_array((np.ones(kb_csr.nnz), kb_csr.indices, kb_csr.indptr), shape=(ns, ns))
+        pos = np.asarray(lookup[*kk.nonzero()]).ravel() - 1
+        kb[pos.astype(int)] = np.asarray(k[*kk.nonzero()]).ravel()
+        self._Kc_blocks = kb[:, None, None] * np.eye(d)[None]
+        self._gravity_force = np.outer(mvec, self.gravity).ravel()
+        self._final = True
+
+    def _refresh_gravity(self) -> None:
+        self._gravity_force = np.outer(self.mass_vector_scalar, self.gravity).ravel()
+
+    # -- MechanicalSystem ------------------------------------------------------------------------
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        self.finalize()
+        q0 = self.q_ref.copy() if self._q0_override is None else self._q0_override.copy()
+        v0 = np.zeros(self.ndof) if self._v0 is None else self._v0.copy()
+        return q0, v0
+
+    def mass(self) -> sp.csr_array:
+        self.finalize()
+        return self._M
+
+    def constant_stiffness(self) -> sp.csr_array:
+        """``K_c = k ⊗ I``: bending (and torsion) stiffness, constant."""
+        self.finalize()
+        return self._Kc
+
+    def damping_matrix(self) -> sp.csr_array | None:
+        a, b = self.rayleigh
+        if a == 0.0 and b == 0.0:
+            return None
+        return sp.csr_array(a * self.mass() + b * self.constant_stiffness())
+
+    def _element_coords(self, g: ElementGroup, q: np.ndarray) -> np.ndarray:
+        return q.reshape(self.nscalar, self.dim)[g.scalar_conn]
+
+    def nonlinear_force(self, q: np.ndarray) -> np.ndarray:
+        """Assembled Green-Lagrange force ``Q_nl(q)``, shape (ndof,)."""
+        self.finalize()
+        out = np.zeros((self.nscalar, self.dim))
+        for g in self.groups:
+            Qe = g.family.nonlinear_force(self._element_coords(g, q))
+            for i in range(self.dim):
+                out[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
+        return out.ravel()
+
+    def nonlinear_force_and_tangent(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q_nl(q)`` and the block data (nnzb, dim, dim) of ``K_t`` in the model's pattern."""
+        self.finalize()
+        d = self.dim
+        Q = np.zeros((self.nscalar, d))
+        blocks = []
+        for g in self.groups:
+            Qe, Ke = g.family.nonlinear_force_and_tangent(self._element_coords(g, q))
+            for i in range(d):
+                Q[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
+            blocks.append(Ke.transpose(0, 1, 3, 2, 4).reshape(-1, d, d))
+        nnzb = self._indices.size
+        data = np.zeros((nnzb, d, d))
+        if blocks:
+            allb = np.concatenate(blocks, axis=0)[self._perm]
+            data[self._present] = np.add.reduceat(allb, self._starts, axis=0)
+        return Q.ravel(), data
+
+    def _bsr(self, blocks: np.ndarray) -> sp.csr_array:
+        d = self.dim
+        return sp.csr_array(sp.bsr_array((blocks, self._indices, self._indptr),
+                                         shape=(self.ndof, self.ndof), blocksize=(d, d)).tocsr())
+
+    def internal_force(self, q: np.ndarray) -> np.ndarray:
+        """``K_c (q - q0) + Q_nl(q)``."""
+        self.finalize()
+        return self._Kc @ (q - self.q_ref) + self.nonlinear_force(q)
+
+    def internal_force_and_tangent(self, q: np.ndarray) -> tuple[np.ndarray, sp.csr_array]:
+        self.finalize()
+        Q, blocks = self.nonlinear_force_and_tangent(q)
+        return self._Kc @ (q - self.q_ref) + Q, self._bsr(self._Kc_blocks + blocks)
+
+    def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+        self.finalize()
+        f = self._gravity_force.copy()
+        for ld in self.loads:
+            f += ld.force(t, q)
+        if v is not None:
+            for ef in self.extra_forces:
+                f += ef.force(t, q, v)
+        return f
+
+    def external_jacobians(self, t: float, q: np.ndarray, v: np.ndarray | None = None):
+        """``(dQ_ext/dq, dQ_ext/dv)``, either may be ``None``."""
+        Kq = None
+        Kv = None
+        for ld in self.loads:
+            T = ld.tangent(t, q)
+            if T is not None:
+                Kq = T if Kq is None else Kq + T
+        if v is not None:
+            for ef in self.extra_forces:
+                Jq, Jv = ef.jacobians(t, q, v)
+                if Jq is not None:
+                    Kq = Jq if Kq is None else Kq + Jq
+                if Jv is not None:
+                    Kv = Jv if Kv is None else Kv + Jv
+        return Kq, Kv
+
+    def force(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        f = self.external_force(t, q, v) - self.internal_force(q)
+        Dm = self.damping_matrix()
+        if Dm is not None:
+            f -= Dm @ v
+        return f
+
+    def force_jacobians(self, t: float, q: np.ndarray, v: np.ndarray):
+        _, K = self.internal_force_and_tangent(q)
+        Kq, Kv = self.external_jacobians(t, q, v)
+        if Kq is not None:
+            K = sp.csr_array(K - Kq)
+        D = self.damping_matrix()
+        if Kv is not None:
+            D = sp.csr_array(-Kv) if D is None else sp.csr_array(D - Kv)
+        return K, D
+
+    def active_constraints(self) -> list[Constraint]:
+        return [c for c in self.constraint_set if c.active]
+
+    def n_constraints(self) -> int:
+        return sum(c.size() for c in self.active_constraints())
+
+    def constraints(self, t: float, q: np.ndarray) -> np.ndarray:
+        act = self.active_constraints()
+        return np.concatenate([c.residual(t, q) for c in act]) if act else np.zeros(0)
+
+    def constraint_jacobian(self, t: float, q: np.ndarray) -> sp.csr_array:
+        act = self.active_constraints()
+        if not act:
+            return sp.csr_array((0, self.ndof))
+        return sp.csr_array(sp.vstack([c.jacobian(t, q, self.ndof) for c in act], format="csr"))
+
+    def constraint_time_derivative(self, t: float, q: np.ndarray) -> np.ndarray:
+        act = self.active_constraints()
+        return np.concatenate([c.time_derivative(t, q) for c in act]) if act else np.zeros(0)
+
+    def constraint_second_time_derivative(self, t: float, q: np.ndarray) -> np.ndarray:
+        act = self.active_constraints()
+        return np.concatenate([c.second_time_derivative(t, q) for c in act]) if act else np.zeros(0)
+
+    # -- energies and output ----------------------------------------------------------------------
+    def energy(self, q: np.ndarray, v: np.ndarray) -> dict[str, float]:
+        """Kinetic, elastic (constant + nonlinear) and gravitational potential energy."""
+        self.finalize()
+        T = 0.5 * float(v @ (self._M @ v))
+        dq = q - self.q_ref
+        Uc = 0.5 * float(dq @ (self._Kc @ dq))
+        Unl = float(sum(g.family.nonlinear_energy(self._element_coords(g, q)).sum() for g in self.groups))
+        V = -float(self._gravity_force @ dq)
+        V += sum(ld.potential(q, self.q_ref) for ld in self.loads if ld.conservative)
+        return {"kinetic": T, "elastic": Uc + Unl, "potential": V, "total": T + Uc + Unl + V}
+
+    def node_positions(self, q: np.ndarray, nodes=None) -> np.ndarray:
+        """Positions of nodes (all by default), shape (n, dim)."""
+        nodes = np.arange(len(self.node_kinds)) if nodes is None else np.atleast_1d(nodes)
+        Q = np.asarray(q).reshape(self.nscalar, self.dim)
+        return Q[[self.scalar_index(int(n), "r") for n in nodes]]
