@@ -98,3 +98,51 @@ class GradientMoment(Load):
 
     def potential(self, q: np.ndarray, q0: np.ndarray) -> float:
         return 0.0
+
+
+class PressureLoad(Load):
+    """Follower pressure ``p`` [Pa] on every plate element of a group (along ``r_x × r_y``).
+
+    Built by :meth:`ancflex.model.Model.add_pressure`; depends on q, so it has a tangent.
+    """
+
+    conservative = False
+
+    def __init__(self, model, group_ids, p: float, amplitude=None, name: str = "pressure"):
+        self.model = model
+        self.group_ids = list(group_ids)
+        self.p = float(p)
+        self.amplitude = _amplitude(amplitude)
+        self.name = name
+
+    def _eval(self, t, q, tangent):
+        m = self.model
+        d, ns = m.dim, m.nscalar
+        F = np.zeros((ns, d))
+        rows, cols, vals = [], [], []
+        for gi in self.group_ids:
+            g = m.groups[gi]
+            Q, K = g.family.pressure_force_and_tangent(q.reshape(ns, d)[g.scalar_conn],
+                                                       self.amplitude(t) * self.p)
+            for i in range(d):
+                F[:, i] += np.bincount(g.scalar_conn.ravel(), Q[..., i].ravel(), minlength=ns)
+            if tangent:
+                gd = (g.scalar_conn[:, :, None] * d + np.arange(d)).reshape(g.scalar_conn.shape[0], -1)
+                nd = gd.shape[1]
+                rows.append(np.repeat(gd, nd, axis=1).ravel())
+                cols.append(np.tile(gd, (1, nd)).ravel())
+                vals.append(K.reshape(K.shape[0], -1).ravel())
+        if not tangent:
+            return F.ravel()
+        n = ns * d
+        T = sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+        return F.ravel(), T
+
+    def force(self, t, q):
+        return self._eval(t, q, False)
+
+    def tangent(self, t, q):
+        return self._eval(t, q, True)[1]
+
+    def potential(self, q, q0):
+        return 0.0

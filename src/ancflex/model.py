@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from .constraints.base import Constraint, CoordinateConstraint
 from .elements.base import ElementFamily
 from .errors import DimensionError, InputError
-from .loads import GradientMoment, Load
+from .loads import GradientMoment, Load, PressureLoad
 from .materials import Material
 from .mesh.base import Mesh
 
@@ -206,6 +206,16 @@ class Model:
         """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`)."""
         return self.add_load(GradientMoment(self.dofs([node], (kind,)), moment, amplitude,
                                             name=f"moment@{node}"))
+
+    def add_pressure(self, body: str, p: float, amplitude=None) -> Load:
+        """Follower pressure ``p`` [Pa] on every plate element of ``body``."""
+        if body not in self.bodies:
+            raise InputError(f"no body named '{body}'")
+        gids = [gi for gi in self.bodies[body].groups
+                if hasattr(self.groups[gi].family, "pressure_force_and_tangent")]
+        if not gids:
+            raise InputError(f"body '{body}' has no plate elements to carry a pressure")
+        return self.add_load(PressureLoad(self, gids, p, amplitude))
 
     def add_constraint(self, c: Constraint) -> Constraint:
         if isinstance(c, CoordinateConstraint) and c.values is None and c.motion is None:

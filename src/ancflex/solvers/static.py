@@ -29,6 +29,7 @@ log = logging.getLogger(__name__)
 NEWTON_MAXITER = 25
 NEWTON_RTOL = 1e-10
 MAX_CUTS = 8
+INCREMENT_RTOL = 1e-10
 
 
 @dataclass
@@ -152,5 +153,9 @@ def _newton(system, q, mu, lam, t, tol, max_iter, qscale, where):
         dx = lu.solve(np.concatenate([r, -C]))
         q += dx[:n]
         mu += dx[n:]
+        # the residual cannot fall below round-off of the stiffest (membrane) forces; an
+        # increment at round-off level of the coordinates is convergence too
+        if np.linalg.norm(dx[:n]) < INCREMENT_RTOL * qscale:
+            return q, mu, it + 1
     raise ConvergenceError("Newton did not converge; take more load steps (n_steps)", where=where,
                            q=q, residual=res, iterations=max_iter)

@@ -1,0 +1,258 @@
+"""Load a scenario TOML file, validate it strictly, and build the model.
+
+Top-level tables
+----------------
+``[scenario]``   name, description
+``[model]``      dim (2 or 3)
+``[materials.NAME]``  E [Pa], rho [kg/m^3], nu (default 0.3)
+``[[bodies]]``   name, type (``plate``; line types once their builders exist), material,
+                 geometry and mesh keys of the type
+``[[constraints]]``  type = pin | clamp | simple_support | fix; body; nodes (a node-set name or
+                 a list of node numbers of the body); for ``fix``: kinds, components
+``[loads]``      gravity = [gx, gy, gz]; ``[[loads.nodal]]`` body, nodes, force, moment, kind;
+                 ``[[loads.pressure]]`` body, p
+``[static]``     n_steps, tol
+``[modal]``      n_modes
+Further sections (``dynamics``, ``reduction``, ...) are registered by the modules that
+handle them in :data:`SECTIONS`.
+"""
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ScenarioError
+from ..materials import Material
+from ..model import Body, Model
+from .schema import Table, all_positive, at_least, positive
+
+#: section name -> parser(Table) -> dict ; extend to add sections
+SECTIONS: dict[str, Callable[[Table], dict]] = {}
+#: body type -> builder(Table, model dim) -> (Mesh, family params dict)
+BODY_TYPES: dict[str, Callable[[Table, int], tuple[Any, dict]]] = {}
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: plain data, built into a model by :func:`build_model`."""
+
+    path: Path | None
+    name: str
+    description: str
+    dim: int
+    materials: dict[str, Material]
+    bodies: list[dict]
+    constraints: list[dict]
+    loads: dict
+    sections: dict[str, dict] = field(default_factory=dict)
+
+    def __getattr__(self, name: str):
+        sections = self.__dict__.get("sections", {})
+        if name in sections:
+            return sections[name]
+        raise AttributeError(name)
+
+
+def section(name: str):
+    """Decorator registering a parser for a top-level table."""
+    def deco(fn):
+        SECTIONS[name] = fn
+        return fn
+    return deco
+
+
+def body_type(name: str):
+    def deco(fn):
+        BODY_TYPES[name] = fn
+        return fn
+    return deco
+
+
+@section("static")
+def _static(t: Table) -> dict:
+    return {"n_steps": t.get("n_steps", int, 10, check=at_least(1)),
+            "tol": t.get("tol", float, 1e-10, check=positive)}
+
+
+@section("modal")
+def _modal(t: Table) -> dict:
+    return {"n_modes": t.get("n_modes", int, 10, check=at_least(1))}
+
+
+@body_type("plate")
+def _plate(t: Table, dim: int):
+    from ..mesh.plate import rectangular_plate
+    if dim != 3:
+        raise ScenarioError(t.key("type"), "plates need a 3D model ([model] dim = 3)")
+    size = t.get("size", ("vector", 2), check=all_positive)
+    mesh = t.get("mesh", ("ints", 2), check=lambda v: None if min(v) >= 1 else "needs >= 1 element per side")
+    origin = t.get("origin", ("vector", 3), [0.0, 0.0, 0.0])
+    e1 = t.get("e1", ("vector", 3), [1.0, 0.0, 0.0])
+    e2 = t.get("e2", ("vector", 3), [0.0, 1.0, 0.0])
+    params = {"thickness": t.get("thickness", float, check=positive),
+              "quadrature": t.get("quadrature", int, 7, check=at_least(1))}
+    try:
+        m = rectangular_plate(size[0], size[1], mesh[0], mesh[1], origin=origin, e1=e1, e2=e2)
+    except InputError as exc:
+        raise ScenarioError(t.path, str(exc)) from exc
+    return m, params
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; every error names the TOML key."""
+    path = Path(path)
+    if not path.exists():
+        raise ScenarioError("", f"scenario file '{path}' does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("", f"{path} is not valid TOML: {exc}") from exc
+    sc = parse_scenario(data)
+    sc.path = path
+    return sc
+
+
+def parse_scenario(data: dict) -> Scenario:
+    root = Table(data, "")
+    meta = root.sub("scenario")
+    name, desc = "scenario", ""
+    if meta is not None:
+        name = meta.get("name", str, name)
+        desc = meta.get("description", str, "")
+        meta.finish()
+    mt = root.sub("model")
+    dim = 3
+    if mt is not None:
+        dim = mt.get("dim", int, 3, choices=(2, 3))
+        mt.finish()
+    mats = {}
+    mtab = root.sub("materials", required=True)
+    for mname in list(mtab.data):
+        sub = mtab.sub(mname)
+        try:
+            mats[mname] = Material(E=sub.get("E", float), rho=sub.get("rho", float),
+                                   nu=sub.get("nu", float, 0.3))
+        except InputError as exc:
+            raise ScenarioError(sub.path, str(exc)) from exc
+        sub.finish()
+    mtab.finish()
+    bodies = []
+    for bt in root.array_of_tables("bodies"):
+        btype = bt.get("type", str, choices=tuple(BODY_TYPES))
+        bname = bt.get("name", str, f"body{len(bodies)}")
+        if any(b["name"] == bname for b in bodies):
+            raise ScenarioError(bt.key("name"), f"two bodies are named '{bname}'")
+        mat = bt.get("material", str)
+        if mat not in mats:
+            raise ScenarioError(bt.key("material"), f"unknown material '{mat}'; defined: {', '.join(mats)}")
+        mesh, params = BODY_TYPES[btype](bt, dim)
+        bt.finish()
+        bodies.append({"name": bname, "type": btype, "material": mat, "mesh": mesh, "params": params,
+                       "key": bt.path})
+    if not bodies:
+        raise ScenarioError("bodies", "a scenario needs at least one [[bodies]] entry")
+    names = {b["name"] for b in bodies}
+    constraints = []
+    for ct in root.array_of_tables("constraints"):
+        c = {"type": ct.get("type", str, choices=("pin", "clamp", "simple_support", "fix")),
+             "body": ct.get("body", str, choices=tuple(names)),
+             "nodes": ct.get("nodes", Any), "key": ct.path}
+        if c["type"] == "fix":
+            c["kinds"] = ct.get("kinds", Any, ["r"])
+            c["components"] = ct.get("components", ("ints", None), None)
+        ct.finish()
+        constraints.append(c)
+    loads = {"gravity": None, "nodal": [], "pressure": []}
+    lt = root.sub("loads")
+    if lt is not None:
+        loads["gravity"] = lt.get("gravity", ("vector", dim), None)
+        for nt in lt.array_of_tables("nodal"):
+            loads["nodal"].append({"body": nt.get("body", str, choices=tuple(names)),
+                                   "nodes": nt.get("nodes", Any),
+                                   "force": nt.get("force", ("vector", dim), None),
+                                   "moment": nt.get("moment", Any, None),
+                                   "kind": nt.get("kind", str, "r_x"), "key": nt.path})
+            nt.finish()
+        for pt in lt.array_of_tables("pressure"):
+            loads["pressure"].append({"body": pt.get("body", str, choices=tuple(names)),
+                                      "p": pt.get("p", float), "key": pt.path})
+            pt.finish()
+        lt.finish()
+    sections = {}
+    for sname, parser in SECTIONS.items():
+        st = root.sub(sname)
+        if st is not None:
+            sections[sname] = parser(st)
+            st.finish()
+        else:
+            sections[sname] = parser(Table({}, sname))
+    root.finish()
+    return Scenario(None, name, desc, dim, mats, bodies, constraints, loads, sections)
+
+
+def _nodes(body: Body, spec, key: str) -> np.ndarray:
+    if isinstance(spec, str):
+        try:
+            return body.node_set(spec)
+        except InputError as exc:
+            raise ScenarioError(key, str(exc)) from exc
+    if isinstance(spec, int) and not isinstance(spec, bool):
+        spec = [spec]
+    if isinstance(spec, list) and all(isinstance(i, int) and not isinstance(i, bool) for i in spec) and spec:
+        ids = np.asarray(spec)
+        if ids.min() < 0 or ids.max() >= body.nodes.size:
+            raise ScenarioError(key, f"node numbers must lie in 0..{body.nodes.size - 1}")
+        return body.nodes[ids]
+    raise ScenarioError(key, f"must be a node-set name or a list of node numbers, got {spec!r}")
+
+
+def build_model(sc: Scenario) -> Model:
+    """Build the full model a scenario describes."""
+    model = Model(sc.dim)
+    for b in sc.bodies:
+        try:
+            model.add_mesh(b["mesh"], material=sc.materials[b["material"]], name=b["name"], **b["params"])
+        except InputError as exc:
+            raise ScenarioError(b["key"], str(exc)) from exc
+    for c in sc.constraints:
+        body = model.bodies[c["body"]]
+        nodes = _nodes(body, c["nodes"], c["key"] + ".nodes")
+        try:
+            if c["type"] == "pin":
+                model.fix(nodes, ("r",), name=c["key"])
+            elif c["type"] == "clamp":
+                model.fix(nodes, model.node_kinds[nodes[0]], name=c["key"])
+            elif c["type"] == "simple_support":
+                kinds = ("r",)
+                if isinstance(c["nodes"], str) and c["nodes"] in ("edge_x0", "edge_x1"):
+                    kinds = ("r", "r_y")      # the edge x = const keeps its tangent r_y
+                elif isinstance(c["nodes"], str) and c["nodes"] in ("edge_y0", "edge_y1"):
+                    kinds = ("r", "r_x")
+                model.fix(nodes, kinds, name=c["key"])
+            else:
+                kinds = c["kinds"]
+                if isinstance(kinds, str):
+                    kinds = [kinds]
+                model.fix(nodes, tuple(kinds), c["components"], name=c["key"])
+        except InputError as exc:
+            raise ScenarioError(c["key"], str(exc)) from exc
+    if sc.loads["gravity"] is not None:
+        model.set_gravity(sc.loads["gravity"])
+    for ld in sc.loads["nodal"]:
+        nodes = _nodes(model.bodies[ld["body"]], ld["nodes"], ld["key"] + ".nodes")
+        try:
+            for n in nodes:
+                if ld["force"] is not None:
+                    model.add_nodal_force(int(n), ld["force"])
+                if ld["moment"] is not None:
+                    model.add_nodal_moment(int(n), ld["moment"], ld["kind"])
+        except InputError as exc:
+            raise ScenarioError(ld["key"], str(exc)) from exc
+    for pr in sc.loads["pressure"]:
+        model.add_pressure(pr["body"], pr["p"])
+    return model
