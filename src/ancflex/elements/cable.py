@@ -304,6 +304,19 @@ class Cable(ElementFamily):
         return cls(X0, L, material, section.A, section.Iz, **kw)
 
     @classmethod
+    def from_block(cls, X0, size, material: Material, *, section: Section | None = None,
+                   area=None, inertia=None, **kw) -> "Cable":
+        """Build from a mesh block (``ancflex.model.Model.add_mesh``): ``size`` are the
+        element lengths; give either ``section=`` or ``area=`` and ``inertia=``."""
+        if section is not None:
+            if area is not None or inertia is not None:
+                raise InputError("cable: give either section= or area=/inertia=, not both")
+            return cls.from_section(X0, size, material, section, **kw)
+        if area is None or inertia is None:
+            raise InputError("cable needs section= (a Section) or both area= and inertia=")
+        return cls(X0, size, material, area, inertia, **kw)
+
+    @classmethod
     def straight(cls, start, end, nel: int, material: Material, section: Section,
                  **kw) -> "Cable":
         """``nel`` equal elements on the straight segment ``start -> end`` (2D or 3D)."""
