@@ -123,6 +123,8 @@ class EventRecord:
     multiplier_impulse : ndarray, shape (m_after,)
         ``Lambda`` with ``M (v+ - v-) = -C_q^T Lambda`` (projection part; zeros when
         ``project`` is False or nothing was to be projected).
+    terminal : bool
+        The event stopped the integration.
     """
 
     name: str
@@ -135,6 +137,7 @@ class EventRecord:
     velocity_jump: np.ndarray = field(default_factory=lambda: np.zeros(0))
     impulse: np.ndarray = field(default_factory=lambda: np.zeros(0))
     multiplier_impulse: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    terminal: bool = False
 
 
 def project_velocities(system, t: float, q: np.ndarray, v: np.ndarray,
@@ -167,8 +170,8 @@ def locate(phi: Callable[[float], tuple[float, object]], tau1: float, g0: float,
 
     ``phi(tau) -> (g, payload)`` is one trial step of length ``tau`` from the last accepted
     state.  ``g0 = g(0)``, ``(g1, payload1) = phi(tau1)``.  Returns ``(tau, g, payload, n)``
-    for the end of the final bracket that lies past the crossing (``|bracket| <= tol``) and
-    the number of trial steps taken.
+    Returns ``(tau, payload, n)``: the end of the final bracket that lies past the crossing
+    (``|bracket| <= tol``), its trial payload and the number of trial steps taken.
     """
     lo, hi = 0.0, tau1
     glo, ghi, phi_hi = g0, g1, payload1

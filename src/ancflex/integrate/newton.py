@@ -23,6 +23,9 @@ NEWTON_MAXITER = 10
 #: Default relative and absolute tolerances of the weighted increment/residual norms.
 NEWTON_RTOL = 1e-8
 NEWTON_ATOL = 1e-10
+#: A scaled residual below this value is accepted whatever the last increment was (the
+#: residual, divided by the diagonal of the iteration matrix, estimates the next increment).
+NEWTON_RESIDUAL_ONLY = 1e-3
 #: Modified Newton refreshes the Jacobian when the contraction rate of the increments
 #: exceeds this value (or after ``NEWTON_REFRESH_ITER`` iterations without convergence).
 NEWTON_REFRESH_RATE = 0.5

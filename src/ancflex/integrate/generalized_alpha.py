@@ -1,0 +1,373 @@
+"""Generalized-alpha method for the index-3 DAE of constrained mechanical systems.
+
+The Arnold-Bruels form (Arnold & Bruels 2007) of the Chung-Hulbert method (Chung & Hulbert
+1993): the equations of motion and the constraints are enforced at ``t_{n+1}``,
+
+.. math::
+
+    M \\dot v_{n+1} + C_q^T(q_{n+1}) \\lambda_{n+1} = f(t_{n+1}, q_{n+1}, v_{n+1}),
+    \\qquad C(q_{n+1}, t_{n+1}) = 0,
+
+and the pseudo-acceleration ``a`` (not the true acceleration ``\\dot v``) is integrated:
+
+.. math::
+
+    (1-\\alpha_m) a_{n+1} + \\alpha_m a_n &= (1-\\alpha_f) \\dot v_{n+1} + \\alpha_f \\dot v_n,\\\\
+    q_{n+1} &= q_n + h v_n + h^2 (1/2 - \\beta) a_n + h^2 \\beta a_{n+1},\\\\
+    v_{n+1} &= v_n + h (1 - \\gamma) a_n + h \\gamma a_{n+1}.
+
+Parameters from the spectral radius at infinity ``rho_inf`` in [0, 1] (Chung & Hulbert):
+
+.. math::
+
+    \\alpha_m = \\frac{2\\rho_\\infty - 1}{\\rho_\\infty + 1},\\quad
+    \\alpha_f = \\frac{\\rho_\\infty}{\\rho_\\infty + 1},\\quad
+    \\gamma = \\tfrac12 + \\alpha_f - \\alpha_m,\\quad
+    \\beta = \\tfrac14 (\\gamma + \\tfrac12)^2 .
+
+``rho_inf = 1`` is the (non-dissipative) trapezoidal rule; smaller values damp the high
+frequencies (``rho_inf = 0``: asymptotic annihilation).  For the index-3 DAE
+``rho_inf = 1`` (``alpha_m = alpha_f = 1/2``) leaves the parasitic root ``-alpha_m/(1 -
+alpha_m) = -1`` of the acceleration recurrence undamped: with linear constraints this is
+harmless (a pinned linear spring chain conserves energy to 1e-14), with nonlinear ones the
+multiplier error grows (a 150-degree pendulum: ~1e-4 after 1 s, ~1 after 4 s), so a warning is
+issued; Arnold & Bruels' convergence proof needs ``rho_inf < 1``.  The method is second order in q and
+v (and, with the perturbed starting value below, in ``\\dot v`` and ``lambda``).
+
+**Newton iteration.**  Unknowns are ``q_{n+1}`` and ``lam_{n+1}``; ``a``, ``v``, ``\\dot
+v`` follow from ``q`` with ``da/dq = 1/(beta h^2)``, ``dv/dq = gamma/(beta h)``, ``d\\dot
+v/dq = beta' = (1-alpha_m)/((1-alpha_f) beta h^2)``.  With ``s = 1/beta'`` (the Bottasso
+scaling: the dynamic rows are multiplied by ``s`` and the multipliers replaced by ``mu = s
+lam``) the iteration matrix is
+
+.. math::
+
+    \\begin{bmatrix} M + s\\,\\tfrac{\\gamma}{\\beta h} D + s (K + K_\\lambda) & C_q^T \\\\
+    C_q & 0 \\end{bmatrix}
+    \\begin{bmatrix} \\Delta q \\\\ \\Delta \\mu \\end{bmatrix}
+    = - \\begin{bmatrix} s\\, r \\\\ C \\end{bmatrix},
+    \\qquad r = M \\dot v + C_q^T \\lambda - f,
+
+with ``K = -df/dq``, ``D = -df/dv`` and ``K_lambda = d(C_q^T lam)/dq``.  It tends to
+``[[M, C_q^T], [C_q, 0]]`` as ``h -> 0``, so its condition number does not blow up like
+``h^-4`` as for the unscaled index-3 matrix.
+
+**Convergence test.**  With weights ``w = 1/(atol + rtol |q|)`` the iteration stops when,
+after at least one increment, ``max |dq| w <= 1`` and the scaled residual
+``max(|s r_i| / A_ii * w_i, |C_j| / |C_q,j| * w_min) <= 1`` (``A_ii`` the diagonal of the
+upper-left block, ``|C_q,j|`` the Euclidean norm of a constraint row, ``w_min`` the weight of
+the largest coordinate); the residual is evaluated at the accepted iterate.  The scaled
+residual estimates the next increment, so when it is below ``NEWTON_RESIDUAL_ONLY`` (1e-3)
+the last increment need not be small (one iteration for a linear system).
+
+**Start.**  The consistent accelerations solve ``[M C_q^T; C_q 0][\\dot v; lam] = [f;
+-zeta]`` (see :meth:`~ancflex.integrate.base.Integrator.consistent_accelerations`).  Arnold &
+Bruels (2007, sec. 4) show that ``a_0 = \\dot v_0`` leaves an ``O(h)`` error in
+``lambda`` and ``\\dot v`` (damped for ``rho_inf < 1``); with ``start='perturbed'`` (default)
+``a_0 = \\dot v(t_0 + \\Delta_\\alpha h) + O(h^2)``, ``Delta_alpha = alpha_m - alpha_f``,
+computed as the consistent acceleration at the Taylor-extrapolated state
+``(q_0 + \\tau v_0 + \\tau^2 \\dot v_0 / 2, v_0 + \\tau \\dot v_0)``, ``tau = Delta_alpha
+h``.  The same is done at every restart after an event.
+
+References
+----------
+J. Chung, G. M. Hulbert, "A time integration algorithm for structural dynamics with improved
+numerical dissipation: the generalized-alpha method", J. Appl. Mech. 60 (1993) 371-375.
+
+M. Arnold, O. Bruels, "Convergence of the generalized-alpha scheme for constrained
+mechanical systems", Multibody Syst. Dyn. 18 (2007) 185-202.
+
+C. L. Bottasso, D. Dopico, L. Trainelli, "On the optimal scaling of index three DAEs in
+multibody dynamics", Multibody Syst. Dyn. 19 (2008) 3-20.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import AncflexWarning, InputError
+from . import newton as _nw
+from .base import Integrator, State
+from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weighted_max_norm
+
+#: Default spectral radius at infinity (mild high-frequency damping).
+DEFAULT_RHO_INF = 0.8
+
+
+def chung_hulbert_parameters(rho_inf: float) -> tuple[float, float, float, float]:
+    """``(alpha_m, alpha_f, beta, gamma)`` for a spectral radius ``rho_inf`` in [0, 1]."""
+    rho = float(rho_inf)
+    if not 0.0 <= rho <= 1.0:
+        raise InputError(f"rho_inf must be in [0, 1], got {rho_inf!r}")
+    alpha_m = (2.0 * rho - 1.0) / (rho + 1.0)
+    alpha_f = rho / (rho + 1.0)
+    gamma = 0.5 + alpha_f - alpha_m
+    beta = 0.25 * (gamma + 0.5) ** 2
+    return alpha_m, alpha_f, beta, gamma
+
+
+class GeneralizedAlpha(Integrator):
+    """Generalized-alpha integrator (Arnold-Bruels form) for ``M q'' + C_q^T lam = f``,
+    ``C(q, t) = 0`` (index 3).
+
+    ``GeneralizedAlpha(system, t0, t_bound, h, *, rho_inf=0.8, start='perturbed',
+    **base_options)``; for the base options (events, min_step, newton, rtol, atol, maxiter,
+    linear_solver, constraint_hessian) see :class:`~ancflex.integrate.base.Integrator`.
+    The equations, the scaling and the convergence test are in the module docstring.
+
+    Parameters
+    ----------
+    rho_inf : float in [0, 1]
+        Spectral radius at infinity.
+    start : {'perturbed', 'consistent'}
+        Starting value of the pseudo-acceleration (see the module docstring).
+
+    Examples
+    --------
+    >>> integ = GeneralizedAlpha(system, 0.0, 1.0, 1e-3, rho_inf=0.9)   # doctest: +SKIP
+    >>> while integ.status == 'running':                               # doctest: +SKIP
+    ...     integ.step()
+    """
+
+    name = "generalized-alpha"
+    order = 2
+
+    def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
+                 start: str = "perturbed", **options):
+        self.rho_inf = float(rho_inf)
+        self.alpha_m, self.alpha_f, self.beta, self.gamma = chung_hulbert_parameters(rho_inf)
+        if start not in ("perturbed", "consistent"):
+            raise InputError(f"start must be 'perturbed' or 'consistent', got {start!r}")
+        self.start = start
+        self._lin = None          # current factorisation
+        self._lin_key = None      # (h, m, active-set version) it was built for
+        self._active_version = 0  # bumped at every restart (the active set may change)
+        self._linear_constraints = None  # finite-difference detection, per active set
+        super().__init__(system, t0, t_bound, h, **options)
+        if (self.rho_inf == 1.0 and system.n_constraints() > 0
+                and not getattr(system, "linear_constraints", False)):
+            warnings.warn(
+                "rho_inf = 1 does not damp the (-1)^n mode of the accelerations and "
+                "multipliers of the index-3 DAE (Arnold & Bruels 2007 need rho_inf < 1); with "
+                "nonlinear constraints it was seen to grow without bound (pendulum: lambda "
+                "error x1e4 in 4 s).  Use rho_inf <= 0.99 for long runs.", AncflexWarning,
+                stacklevel=2)
+
+    def method_metadata(self) -> dict:
+        return dict(rho_inf=self.rho_inf, alpha_m=self.alpha_m, alpha_f=self.alpha_f,
+                    beta=self.beta, gamma=self.gamma, start=self.start, newton=self.newton,
+                    rtol=self.rtol, atol=self.atol, linear_solver=self.linear_solver)
+
+    # ------------------------------------------------------------------ start / restart
+    def _start_state(self, t, q, v) -> State:
+        a, lam = self.consistent_accelerations(t, q, v)
+        acc = a
+        tau = (self.alpha_m - self.alpha_f) * self.h_nominal
+        if self.start == "perturbed" and tau != 0.0:
+            acc, _ = self.consistent_accelerations(t + tau, q + tau * v + 0.5 * tau * tau * a,
+                                                   v + tau * a)
+        st = State(t=t, q=q.copy(), v=v.copy(), a=a, lam=lam, extra={"acc": acc})
+        m = self.system.n_constraints()
+        if m:
+            st.constraint_residual = float(np.max(np.abs(self.system.constraints(t, q))))
+            cv = (np.asarray(self.system.constraint_jacobian(t, q) @ v).reshape(-1)
+                  + np.asarray(self.system.constraint_time_derivative(t, q), dtype=float))
+            st.velocity_constraint_residual = float(np.max(np.abs(cv)))
+        return st
+
+    def _init_state(self, t0, q0, v0) -> State:
+        return self._start_state(t0, q0, v0)
+
+    def _restart(self, state: State) -> State:
+        self._active_version += 1
+        self._lin = None
+        self._linear_constraints = None
+        new = self._start_state(state.t, state.q, state.v)
+        new.h, new.n_newton = state.h, state.n_newton
+        return new
+
+    # ------------------------------------------------------------------ one step
+    def _attempt(self, st: State, h: float) -> State:
+        if self.newton == "modified":
+            try:
+                return self._newton(st, h, reuse=True)
+            except NewtonFailure:
+                if self._lin_fresh:
+                    raise
+                # the factorisation was stale: try once more with fresh tangents
+                return self._newton(st, h, reuse=False)
+        return self._newton(st, h, reuse=False)
+
+    def _constraint_stiffness(self, t, q, lam, Cq):
+        """``d(C_q^T lam)/dq`` or ``None`` (see ``constraint_hessian``)."""
+        sysm = self.system
+        mode = self.constraint_hessian
+        if mode == "none":
+            return None
+        fn = getattr(sysm, "constraint_force_jacobian", None)
+        if mode == "auto":
+            if fn is not None:
+                return fn(t, q, lam)
+            if getattr(sysm, "linear_constraints", False) or self._linear_constraints:
+                return None
+        # finite differences over the coordinates the constraints depend on
+        if sp.issparse(Cq):
+            cols = np.flatnonzero(sp.csc_matrix(Cq).getnnz(axis=0))
+        else:
+            cols = np.flatnonzero(np.any(np.asarray(Cq) != 0.0, axis=0))
+        base = np.asarray(Cq.T @ lam).reshape(-1)
+        rows_i, cols_j, vals = [], [], []
+        sq = np.sqrt(np.finfo(float).eps)
+        for j in cols:
+            dj = sq * max(1.0, abs(q[j]))
+            qp = q.copy()
+            qp[j] += dj
+            col = (np.asarray(sysm.constraint_jacobian(t, qp).T @ lam).reshape(-1) - base) / dj
+            nz = np.flatnonzero(col)
+            rows_i.append(nz)
+            cols_j.append(np.full(nz.size, j))
+            vals.append(col[nz])
+        n = self.ndof
+        if not any(v.size for v in vals):
+            if mode == "auto":
+                # C_q did not change at all under perturbation: treat the active
+                # constraints as linear until the next restart
+                self._linear_constraints = True
+            return None
+        Kl = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows_i),
+                                                    np.concatenate(cols_j))), shape=(n, n))
+        return Kl
+
+    def _build(self, t1, q, v, lam, Cq, s, gv):
+        """Evaluate tangents and factor the scaled iteration matrix."""
+        sysm = self.system
+        K, D = sysm.force_jacobians(t1, q, v)
+        self.n_jac += 1
+        sparse = self.linear_solver == "sparse"
+        conv = sp.csr_matrix if sparse else to_dense
+        A = conv(self.M) + s * conv(K)
+        if D is not None:
+            A = A + (s * gv) * conv(D)
+        if Cq is not None:
+            Kl = self._constraint_stiffness(t1, q, lam, Cq)
+            if Kl is not None:
+                A = A + s * conv(Kl)
+        diagA = np.abs(A.diagonal() if sparse else np.diag(A)).astype(float)
+        dmax = float(diagA.max()) if diagA.size else 1.0
+        diagA[diagA <= 1e-14 * dmax] = dmax if dmax > 0 else 1.0
+        if Cq is not None:
+            rown = (np.sqrt(np.asarray(sp.csr_matrix(Cq).multiply(Cq).sum(axis=1))).reshape(-1)
+                    if sp.issparse(Cq) else np.linalg.norm(np.asarray(Cq), axis=1))
+            rown[rown == 0.0] = 1.0
+        else:
+            rown = np.ones(0)
+        S = saddle_matrix(A, Cq, self.linear_solver) if Cq is not None else A
+        self._lin = LinearSolver(S, self.linear_solver)
+        self.n_factorizations += 1
+        self._diagA, self._rown = diagA, rown
+        self._lin_fresh = True
+
+    def _newton(self, st: State, h: float, reuse: bool) -> State:
+        sysm = self.system
+        M = self.M
+        am, af, beta, gamma = self.alpha_m, self.alpha_f, self.beta, self.gamma
+        n = self.ndof
+        t1 = st.t + h
+        acc_n = st.extra["acc"]
+        bh2 = beta * h * h
+        q_t = st.q + h * st.v + h * h * (0.5 - beta) * acc_n
+        v_t = st.v + h * (1.0 - gamma) * acc_n
+        ca = (1.0 - am) / (1.0 - af)
+        a_t = (am * acc_n - af * st.a) / (1.0 - af)
+        # predictor: constant true acceleration
+        acc = (st.a - am * acc_n) / (1.0 - am)
+        q = q_t + bh2 * acc
+        m = sysm.n_constraints()
+        lam = st.lam.copy() if st.lam.size == m else np.zeros(m)
+        s = bh2 / ca
+        gv = gamma / (beta * h)
+        key = (h, m, self._active_version)
+        if not reuse or not self._same_key(key):
+            self._lin = None
+        self._lin_fresh = False
+        inc = np.inf
+        inc_prev = None
+        for k in range(self.maxiter + 1):
+            acc = (q - q_t) / bh2
+            v = v_t + (gamma * h) * acc
+            a = a_t + ca * acc
+            f = np.asarray(sysm.force(t1, q, v), dtype=float).reshape(-1)
+            self.n_force += 1
+            r = np.asarray(M @ a).reshape(-1) - f
+            if m:
+                Cq = sysm.constraint_jacobian(t1, q)
+                c = np.asarray(sysm.constraints(t1, q), dtype=float).reshape(-1)
+                r += np.asarray(Cq.T @ lam).reshape(-1)
+            else:
+                Cq, c = None, np.zeros(0)
+            self._check_finite(t1, q, f, c, k)
+            w = 1.0 / (self.atol + self.rtol * np.abs(q))
+            w_min = 1.0 / (self.atol + self.rtol * float(np.max(np.abs(q))))
+            if k > 0 and self._lin is not None:
+                res = max(weighted_max_norm(s * r / self._diagA, w),
+                          weighted_max_norm(c / self._rown, w_min))
+                if res <= 1.0 and (inc <= 1.0 or res <= _nw.NEWTON_RESIDUAL_ONLY):
+                    break
+            else:
+                res = np.inf
+            if k == self.maxiter:
+                raise NewtonFailure(
+                    f"Newton did not converge in {self.maxiter} iterations at t={t1:.9g} "
+                    f"(h={h:.3g}, scaled increment {inc:.3e}, scaled residual {res:.3e})",
+                    t=t1, residual=float(np.max(np.abs(r))) if r.size else 0.0,
+                    iterations=k, q=q)
+            rate = inc / inc_prev if (inc_prev is not None and inc_prev > 0) else 0.0
+            refresh = (self._lin is None or not reuse
+                       or (not self._lin_fresh and (rate > _nw.NEWTON_REFRESH_RATE
+                                                    or k >= _nw.NEWTON_REFRESH_ITER)))
+            if refresh:
+                self._build(t1, q, v, lam, Cq, s, gv)
+                self._lin_key = key
+            self.n_newton += 1
+            x = self._lin.solve(np.concatenate([-s * r, -c]))
+            dq = x[:n]
+            if not np.all(np.isfinite(x)):
+                raise NewtonFailure(f"non-finite Newton increment at t={t1:.9g} (h={h:.3g})",
+                                    t=t1, iterations=k, q=q)
+            q = q + dq
+            lam = lam + x[n:] / s
+            inc_prev, inc = (inc if np.isfinite(inc) else None), weighted_max_norm(dq, w)
+            if (inc_prev is not None and k >= 2 and inc > _nw.NEWTON_DIVERGENCE_RATE * inc_prev):
+                raise NewtonFailure(
+                    f"Newton diverging at t={t1:.9g} (h={h:.3g}, scaled increment "
+                    f"{inc_prev:.3e} -> {inc:.3e})", t=t1,
+                    residual=float(np.max(np.abs(r))) if r.size else 0.0, iterations=k + 1,
+                    q=q)
+        new = State(t=t1, q=q, v=v, a=a, lam=lam, extra={"acc": acc}, n_newton=k, h=h)
+        if m:
+            new.constraint_residual = float(np.max(np.abs(c)))
+            cv = (np.asarray(Cq @ v).reshape(-1)
+                  + np.asarray(sysm.constraint_time_derivative(t1, q), dtype=float))
+            new.velocity_constraint_residual = float(np.max(np.abs(cv)))
+        return new
+
+    def _same_key(self, key) -> bool:
+        """The factorisation fits ``key``: same active set, same step up to 1e-9 relative
+        (a step shortened by round-off to land on a stop time re-uses it)."""
+        old = self._lin_key
+        return (old is not None and old[1:] == key[1:]
+                and abs(old[0] - key[0]) <= 1e-9 * key[0])
+
+    @staticmethod
+    def _check_finite(t1, q, f, c, k):
+        for what, x in (("coordinates q", q), ("generalized force f(t, q, v)", f),
+                        ("constraint residual C(q, t)", c)):
+            bad = ~np.isfinite(x)
+            if bad.any():
+                idx = np.flatnonzero(bad)
+                raise NewtonFailure(
+                    f"non-finite {what} at t={t1:.9g}, Newton iteration {k}, "
+                    f"entries {idx[:8].tolist()}{' ...' if idx.size > 8 else ''}",
+                    t=t1, iterations=k, q=q)

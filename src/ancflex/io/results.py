@@ -1,0 +1,241 @@
+"""Incremental HDF5 results files.
+
+Layout of a file written by :class:`ResultsWriter` (every dataset resizable along the first
+axis, chunked, one row per accepted step):
+
+========================================  =====================================================
+``/t``                  (n,)              time
+``/q``, ``/v``, ``/a``  (n, ndof)         coordinates, velocities, accelerations
+``/lam``                (n, m_max)        multipliers, NaN-padded (``m_max`` grows as needed)
+``/n_active``           (n,)              number of active constraints per step
+``/constraint_residual``            (n,)  ``max |C|``
+``/velocity_constraint_residual``   (n,)  ``max |C_q v + C_t|``
+``/energy``             (n,)              ``system.energy(q, v)`` (NaN when not available)
+``/h``, ``/n_newton``   (n,)              step length, Newton iterations
+``/events/NNNN``        group per event   attrs ``name, kind, index, t, g, n_constraints_*,
+                                          terminal``; datasets ``velocity_jump, impulse,
+                                          multiplier_impulse``
+root attributes                           ``ndof``, metadata (method, h, rho_inf, ...),
+                                          ``status``, ``message``, ``success`` and
+                                          ``stats/<name>`` at the end; ``complete`` (bool)
+========================================  =====================================================
+
+The file is flushed every ``flush_every`` steps or ``flush_interval`` seconds (whichever
+comes first) and always on :meth:`ResultsWriter.finish` / :meth:`ResultsWriter.close`, so a
+failed run keeps every step taken, and a crashed process (killed, out of memory) keeps every
+step up to the last flush.  :func:`read_results` returns the
+:class:`~ancflex.integrate.Solution`; a file without ``status`` (crashed run) is read with
+``status = -1`` and ``message = 'incomplete file'``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import h5py
+import numpy as np
+
+#: Flush after this many appended steps ...
+FLUSH_EVERY = 100
+#: ... or after this many seconds of wall time since the last flush.
+FLUSH_INTERVAL = 2.0
+#: Rows per chunk of the per-step datasets.
+CHUNK_ROWS = 64
+
+_SCALARS = ("constraint_residual", "velocity_constraint_residual", "energy", "h")
+
+
+def _attr_value(x):
+    if isinstance(x, (bool, np.bool_, int, float, np.integer, np.floating, str)):
+        return x
+    if isinstance(x, np.ndarray):
+        return x
+    return json.dumps(x, default=str)
+
+
+class ResultsWriter:
+    """Append the steps of a run to an HDF5 file as they are taken.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Created or overwritten.
+    flush_every : int
+    flush_interval : float
+        Seconds.
+    compression : str, optional
+        h5py compression filter for the array datasets (e.g. ``'gzip'``).
+
+    Use as ``simulate(..., writer=ResultsWriter(path))`` or ``writer=path``; or by hand::
+
+        with ResultsWriter("run.h5") as w:
+            w.begin(ndof, metadata={...})
+            w.append(t, q, v, a, lam, constraint_residual=..., energy=...)
+            w.finish(status=0, message="done", stats={...})
+    """
+
+    def __init__(self, path, *, flush_every: int = FLUSH_EVERY,
+                 flush_interval: float = FLUSH_INTERVAL, compression: str | None = None):
+        if int(flush_every) < 1:
+            raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        self.path = os.fspath(path)
+        self.flush_every = int(flush_every)
+        self.flush_interval = float(flush_interval)
+        self.compression = compression
+        self._f: h5py.File | None = None
+        self.n = 0
+        self.n_events = 0
+        self._since_flush = 0
+        self._last_flush = time.monotonic()
+
+    # -------------------------------------------------------------- context manager
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # -------------------------------------------------------------- writing
+    def begin(self, ndof: int, *, metadata: dict | None = None) -> None:
+        """Create the file and the (empty) datasets."""
+        self._f = f = h5py.File(self.path, "w")
+        self.ndof = int(ndof)
+        f.attrs["ndof"] = self.ndof
+        f.attrs["complete"] = False
+        f.attrs["format"] = "ancflex-results-1"
+        for k, val in (metadata or {}).items():
+            f.attrs[k] = _attr_value(val)
+        kw = dict(compression=self.compression) if self.compression else {}
+        f.create_dataset("t", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype="f8")
+        for name in ("q", "v", "a"):
+            f.create_dataset(name, shape=(0, self.ndof), maxshape=(None, self.ndof),
+                             chunks=(CHUNK_ROWS, max(self.ndof, 1)), dtype="f8", **kw)
+        f.create_dataset("lam", shape=(0, 0), maxshape=(None, None), chunks=(CHUNK_ROWS, 8),
+                         dtype="f8", fillvalue=np.nan)
+        f.create_dataset("n_active", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,),
+                         dtype="i8")
+        f.create_dataset("n_newton", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,),
+                         dtype="i8")
+        for name in _SCALARS:
+            f.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,),
+                             dtype="f8", fillvalue=np.nan)
+        f.create_group("events")
+        f.flush()
+
+    def append(self, t: float, q, v, a, lam, *, constraint_residual: float = np.nan,
+               velocity_constraint_residual: float = np.nan, energy: float = np.nan,
+               h: float = np.nan, n_newton: int = 0) -> None:
+        """Append one step."""
+        f = self._file()
+        i = self.n
+        lam = np.asarray(lam, dtype=float).reshape(-1)
+        f["t"].resize((i + 1,))
+        f["t"][i] = t
+        for name, x in (("q", q), ("v", v), ("a", a)):
+            ds = f[name]
+            ds.resize((i + 1, self.ndof))
+            ds[i] = np.asarray(x, dtype=float).reshape(-1)
+        ds = f["lam"]
+        width = max(ds.shape[1], lam.size)
+        ds.resize((i + 1, width))
+        row = np.full(width, np.nan)
+        row[: lam.size] = lam
+        if width:
+            ds[i] = row
+        for name, x in (("n_active", lam.size), ("n_newton", n_newton),
+                        ("constraint_residual", constraint_residual),
+                        ("velocity_constraint_residual", velocity_constraint_residual),
+                        ("energy", energy), ("h", h)):
+            f[name].resize((i + 1,))
+            f[name][i] = x
+        self.n += 1
+        self._since_flush += 1
+        if (self._since_flush >= self.flush_every
+                or time.monotonic() - self._last_flush >= self.flush_interval):
+            self.flush()
+
+    def add_event(self, rec) -> None:
+        """Store one :class:`~ancflex.integrate.EventRecord`."""
+        f = self._file()
+        g = f["events"].create_group(f"{self.n_events:04d}")
+        for k in ("name", "kind", "index", "t", "g", "n_constraints_before",
+                  "n_constraints_after", "terminal"):
+            g.attrs[k] = getattr(rec, k)
+        for k in ("velocity_jump", "impulse", "multiplier_impulse"):
+            g.create_dataset(k, data=np.asarray(getattr(rec, k), dtype=float))
+        self.n_events += 1
+        self.flush()
+
+    def finish(self, *, status: int, message: str, stats: dict | None = None) -> None:
+        """Write the final status, message and counters, and flush."""
+        f = self._file()
+        f.attrs["status"] = int(status)
+        f.attrs["message"] = str(message)
+        f.attrs["success"] = bool(status >= 0)
+        for k, val in (stats or {}).items():
+            f.attrs[f"stats/{k}"] = _attr_value(val)
+        f.attrs["complete"] = True
+        self.flush()
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+        self._since_flush = 0
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            self._f.close()
+            self._f = None
+
+    def _file(self) -> h5py.File:
+        if self._f is None:
+            raise RuntimeError("ResultsWriter: call begin() first (or the file is closed)")
+        return self._f
+
+
+def read_metadata(path) -> dict:
+    """Root attributes of a results file (metadata, status, ``stats/...``)."""
+    with h5py.File(path, "r") as f:
+        return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+
+
+def read_results(path):
+    """Read a results file written by :class:`ResultsWriter` into a
+    :class:`~ancflex.integrate.Solution` (``stats`` from the ``stats/...`` attributes)."""
+    from ..integrate.base import Solution
+    from ..integrate.events import EventRecord
+
+    with h5py.File(path, "r") as f:
+        n = f["t"].shape[0]
+        arrays = {k: f[k][:n] for k in ("t", "q", "v", "a", "n_active", "n_newton", *_SCALARS)}
+        lam = f["lam"][:n]
+        events = []
+        for key in sorted(f["events"]):
+            g = f["events"][key]
+            at = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in g.attrs.items()}
+            events.append(EventRecord(
+                name=str(at["name"]), kind=str(at["kind"]), index=int(at["index"]),
+                t=float(at["t"]), g=float(at["g"]),
+                n_constraints_before=int(at["n_constraints_before"]),
+                n_constraints_after=int(at["n_constraints_after"]),
+                velocity_jump=g["velocity_jump"][()], impulse=g["impulse"][()],
+                multiplier_impulse=g["multiplier_impulse"][()], terminal=bool(at["terminal"])))
+        attrs = dict(f.attrs)
+    stats = {k[len("stats/"):]: (v.item() if isinstance(v, np.generic) else v)
+             for k, v in attrs.items() if k.startswith("stats/")}
+    if "status" in attrs:
+        status, message = int(attrs["status"]), str(attrs["message"])
+    else:
+        status, message = -1, "incomplete file (the run did not finish)"
+    energy = arrays["energy"]
+    return Solution(
+        t=arrays["t"], q=arrays["q"], v=arrays["v"], a=arrays["a"], lam=lam,
+        n_active=arrays["n_active"].astype(int),
+        constraint_residual=arrays["constraint_residual"],
+        velocity_constraint_residual=arrays["velocity_constraint_residual"],
+        energy=None if np.all(np.isnan(energy)) else energy, h=arrays["h"], events=events,
+        status=status, message=message, success=status >= 0, stats=stats)
