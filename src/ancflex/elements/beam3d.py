@@ -241,14 +241,23 @@ class Beam3D(ElementFamily):
         used = sorted({j for t in terms for _, j, k in t} | {k for t in terms for _, j, k in t})
         col = {c: n for n, c in enumerate(used)}
         P = np.zeros((len(terms), len(used), len(used)))
+        flat = []                      # (strain, j, k, coef) per term, for the gradients
         for s, t in enumerate(terms):
             for coef, j, k in t:
                 P[s, col[j], col[k]] += 0.5 * coef
                 P[s, col[k], col[j]] += 0.5 * coef
-        return used, P, D
+                flat.append((s, col[j], col[k], coef))
+        return used, P, D, flat
 
     def _build_nonlinear(self):
-        used, P, D = self._strain_table()
+        used, P, D, flat = self._strain_table()
+        ts, self._tj, self._tk, tc = (np.array(v) for v in zip(*flat))
+        self._tj, self._tk = self._tj.astype(int), self._tk.astype(int)
+        # grad_s = sum_t M[s, t] (B_j G_k^T + B_k G_j^T): strain-from-term matrix
+        self._M = np.zeros((P.shape[0], len(flat)))
+        self._M[ts.astype(int), np.arange(len(flat))] = tc
+        self._Ddiag = np.diag(D).copy() if np.count_nonzero(D - np.diag(np.diag(D))) == 0 \
+            else None
         xi, w = gauss_legendre(self.quadrature)
         ng = xi.size
         H, Hx, Hxx = hermite(xi, self.L)                      # (nel, ng, 4)
@@ -325,14 +334,17 @@ class Beam3D(ElementFamily):
         # geometric part: 2 sum_p B^T Pbar B (x) I_3
         Kg = 2.0 * BfT @ (Pb @ B).reshape(nel, -1, 8)
         # material part: sum_p grad_s^T (W D)_st grad_t, grad_s = 2 B^T P_s G
-        PG = np.einsum("sjk,epkd->epsjd", self._P, G)
-        grad = 2.0 * np.einsum("epja,epsjd->epsad", B, PG).reshape(nel, B.shape[1], -1, 24)
-        DG = (grad.swapaxes(-1, -2) @ self._D).swapaxes(-1, -2) * self._W[..., None, None]
-        ns = grad.shape[2]
+        Bj, Bk = B[:, :, self._tj, :, None], B[:, :, self._tk, :, None]
+        Gj, Gk = G[:, :, self._tj, None, :], G[:, :, self._tk, None, :]
+        O = (Bj * Gk + Bk * Gj).reshape(nel, B.shape[1], -1, 24)     # per term
+        grad = O if np.array_equal(self._M, np.eye(self._M.shape[0])) else self._M @ O
+        if self._Ddiag is not None:
+            DG = grad * (self._W[..., None] * self._Ddiag)[..., None]
+        else:
+            DG = (self._D @ grad) * self._W[..., None, None]
         K = (np.swapaxes(grad.reshape(nel, -1, 24), 1, 2) @ DG.reshape(nel, -1, 24))
         K = K.reshape(nel, 8, 3, 8, 3)
         K += Kg[:, :, None, :, None] * np.eye(3)[:, None, :]
-        del ns
         return Q, K
 
     # ---- constant matrices -----------------------------------------------------------
