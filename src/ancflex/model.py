@@ -58,6 +58,7 @@ class ElementGroup:
     body: str
     # filled by Model.finalize: positions of each (e, a, b) block in the global block pattern
     block_map: np.ndarray | None = None
+    csr_map: np.ndarray | None = None
 
 
 @dataclass
@@ -78,6 +79,12 @@ class Body:
         if ids.size == 0:
             raise InputError(f"node set '{name}' of body '{self.name}' is empty")
         return ids
+
+    def select(self, predicate) -> np.ndarray:
+        """Global ids of this body's nodes whose reference position ``x`` (n, dim) satisfies
+        ``predicate(x) -> bool array``, e.g. ``body.select(lambda x: x[:, 0] > 0.1)``."""
+        pos = self.model.node_positions(self.model.reference_coordinates(), self.nodes)
+        return self.nodes[np.asarray(predicate(pos), dtype=bool)]
 
     def dofs(self, nodes, kinds=("r",), components=None) -> np.ndarray:
         """Global coordinates of ``nodes`` (a set name or global ids) for ``kinds``."""
@@ -227,6 +234,11 @@ class Model:
         """Fix coordinates at their reference values: a pin is ``kinds=("r",)``, a clamp all kinds."""
         return self.add_constraint(CoordinateConstraint(self.dofs(nodes, kinds, components), name=name))
 
+    def prescribe(self, nodes, kinds, components, motion, name: str = "") -> CoordinateConstraint:
+        """Prescribe coordinates as functions of time: ``motion(t) -> (value, velocity, accel.)``."""
+        return self.add_constraint(CoordinateConstraint(self.dofs(nodes, kinds, components),
+                                                        motion=motion, name=name))
+
     def set_initial_velocity(self, v0: np.ndarray) -> None:
         v0 = np.asarray(v0, dtype=float)
         if v0.shape != (self.ndof,):
@@ -321,6 +333,18 @@ class Model:
         pos = np.asarray(lookup[*kk.nonzero()]).ravel() - 1
         kb[pos.astype(int)] = np.asarray(k[*kk.nonzero()]).ravel()
         self._Kc_blocks = kb[:, None, None] * np.eye(d)[None]
+        # the CSR layout of the full tangent, and for every element block entry its CSR slot:
+        # assembling K_t is then one bincount, with no BSR -> CSR conversion per iteration
+        tag = np.arange(1, nnzb * d * d + 1, dtype=float).reshape(nnzb, d, d)
+        csr = sp.csr_array(sp.bsr_array((tag, self._indices, self._indptr),
+                                        shape=(self.ndof, self.ndof), blocksize=(d, d)).tocsr())
+        csr.sort_indices()
+        self._csr_indptr, self._csr_indices = csr.indptr.copy(), csr.indices.copy()
+        slot_of_block_entry = np.empty(nnzb * d * d, dtype=np.int64)
+        slot_of_block_entry[csr.data.astype(np.int64) - 1] = np.arange(csr.data.size)
+        for g in self.groups:
+            g.csr_map = (slot_of_block_entry.reshape(nnzb, d * d)[g.block_map]).ravel()
+        self._Kc_csr_data = self._Kc_blocks.reshape(-1)[csr.data.astype(np.int64) - 1]
         self._gravity_force = np.outer(mvec, self.gravity).ravel()
         self._final = True
 
@@ -369,10 +393,10 @@ class Model:
         Q = np.zeros((self.nscalar, d))
         blocks = []
         for g in self.groups:
-            Qe, Ke = g.family.nonlinear_force_and_tangent(self._element_coords(g, q))
+            Qe, Ke = g.family.nonlinear_force_and_tangent_blocks(self._element_coords(g, q))
             for i in range(d):
                 Q[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
-            blocks.append(Ke.transpose(0, 1, 3, 2, 4).reshape(-1, d, d))
+            blocks.append(Ke.reshape(-1, d, d))
         nnzb = self._indices.size
         data = np.zeros((nnzb, d, d))
         if blocks:
@@ -391,9 +415,18 @@ class Model:
         return self._Kc @ (q - self.q_ref) + self.nonlinear_force(q)
 
     def internal_force_and_tangent(self, q: np.ndarray) -> tuple[np.ndarray, sp.csr_array]:
+        """``K_c (q - q0) + Q_nl(q)`` and its tangent ``K_c + K_t(q)`` (CSR)."""
         self.finalize()
-        Q, blocks = self.nonlinear_force_and_tangent(q)
-        return self._Kc @ (q - self.q_ref) + Q, self._bsr(self._Kc_blocks + blocks)
+        d = self.dim
+        Q = np.zeros((self.nscalar, d))
+        data = self._Kc_csr_data.copy()
+        for g in self.groups:
+            Qe, Ke = g.family.nonlinear_force_and_tangent_blocks(self._element_coords(g, q))
+            for i in range(d):
+                Q[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
+            data += np.bincount(g.csr_map, Ke.ravel(), minlength=data.size)
+        K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
+        return self._Kc @ (q - self.q_ref) + Q.ravel(), K
 
     def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         self.finalize()

@@ -78,6 +78,15 @@ class ElementFamily(ABC):
     def nonlinear_force_and_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``Q_nl`` (nel, nshape, dim) and ``K_t = dQ_nl/dq`` (nel, nshape, dim, nshape, dim)."""
 
+    def nonlinear_force_and_tangent_blocks(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q_nl`` and ``K_t`` as (dim x dim) blocks, shape (nel, nshape, nshape, dim, dim).
+
+        The layout the assembly scatters; families override it when they can produce it
+        without a transpose.
+        """
+        Q, K = self.nonlinear_force_and_tangent(X)
+        return Q, K.transpose(0, 1, 3, 2, 4)
+
     def constant_energy(self, X: np.ndarray) -> np.ndarray:
         """``1/2 (q - q0)^T K_c (q - q0)`` per element, shape (nel,)."""
         d = X - self.X0

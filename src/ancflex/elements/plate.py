@@ -44,7 +44,7 @@ NODE_CORNERS = ((0, 0), (1, 0), (1, 1), (0, 1))
 #: (x-slope?, y-slope?) of the four coordinate kinds per node
 KIND_SLOPES = ((0, 0), (1, 0), (0, 1), (1, 1))
 DEFAULT_QUADRATURE = 7
-_CHUNK = 256  # elements per batch in the tangent: bounds memory at (chunk, 147, 48) floats
+_CHUNK = 512  # elements per batch in the tangent: bounds the work arrays to ~20 MB
 
 
 def _bicubic(xi: np.ndarray, eta: np.ndarray, a: float, b: float) -> dict[str, np.ndarray]:
@@ -71,6 +71,71 @@ def _grid_rule(n: int, a: float, b: float) -> tuple[np.ndarray, np.ndarray, np.n
     x, w = gauss_legendre(n)
     W = (w[:, None] * w[None, :]).ravel() * a * b
     return x, x, W
+
+
+class _SumFactorTables:
+    """Shape-function tables of one element size on the ``n x n`` Gauss grid.
+
+    The tangent ``K_ab = sum_g sum_{alpha beta} N_{a,alpha} N_{b,beta} H^{alpha beta}(g)`` is
+    evaluated by sum factorisation: ``N_a = h_{ax}(x) h_{ay}(y)`` and the Gauss grid is a tensor
+    product, so the sum over ``y`` is done first for all ``(ay, by)``, then over ``x``:
+    ~8x fewer operations than a dense ``B^T C B`` per Gauss point.
+    """
+
+    def __init__(self, a: float, b: float, n: int):
+        x, w = gauss_legendre(n)
+        self.n = n
+        self.W = (w[:, None] * w[None, :]).ravel() * a * b       # gp index gx * n + gy
+        f = _bicubic(x, x * 1.0, a, b)
+        self.Dn2 = np.concatenate([f["N_x"], f["N_y"]], axis=0)  # (2 ng, 16)
+        Hx, Hx_x, _ = hermite(x, a)
+        Hy, Hy_y, _ = hermite(x, b)
+        ax = np.array([2 * ix + sx for ix, iy in NODE_CORNERS for sx, sy in KIND_SLOPES])
+        ay = np.array([2 * iy + sy for ix, iy in NODE_CORNERS for sx, sy in KIND_SLOPES])
+        TX, TY = (Hx_x, Hx), (Hy, Hy_y)       # alpha = x: (h', h); alpha = y: (h, h')
+        pairs = ((0, 0), (0, 1), (1, 0), (1, 1))
+        self.TYt = np.stack([(TY[p][:, :, None] * TY[q][:, None, :]).reshape(n, 16).T for p, q in pairs])
+        TXt = np.stack([TX[p][:, :, None] * TX[q][:, None, :] for p, q in pairs])   # (4, gx, 4, 4)
+        self.TXf = TXt.transpose(2, 3, 0, 1).reshape(16, 4 * n)                     # (ax bx) x (pair gx)
+        # (a, b) -> flat (ax, bx, ay, by) index of the sum-factorised result
+        self.ab_map = ((ax[:, None] * 4 + ax[None, :]) * 16 + ay[:, None] * 4 + ay[None, :])
+
+    def gradients(self, X: np.ndarray) -> np.ndarray:
+        """``R[d, g, e, i]``: r_x (d=0) and r_y (d=1) at the Gauss points."""
+        E = X.shape[0]
+        Xt = X.transpose(1, 0, 2).reshape(16, E * 3)
+        return (self.Dn2 @ Xt).reshape(2, -1, E, 3)
+
+    def force(self, R: np.ndarray, n: np.ndarray) -> np.ndarray:
+        nw = n * self.W[None, :, None]
+        P = np.empty_like(R)                          # P_d = sum_f S_df r_f, weighted
+        P[0] = nw[0][..., None] * R[0] + nw[2][..., None] * R[1]
+        P[1] = nw[2][..., None] * R[0] + nw[1][..., None] * R[1]
+        E = R.shape[2]
+        Q = self.Dn2.T @ P.reshape(-1, E * 3)
+        return Q.reshape(16, E, 3).transpose(1, 0, 2)
+
+    def tangent_blocks(self, R: np.ndarray, n: np.ndarray, C: np.ndarray) -> np.ndarray:
+        ng, E = R.shape[1], R.shape[2]
+        sw = np.sqrt(self.W)[:, None, None]
+        rx, ry = R[0] * sw, R[1] * sw
+        oxx = rx[..., :, None] * rx[..., None, :]
+        oyy = ry[..., :, None] * ry[..., None, :]
+        oxy = rx[..., :, None] * ry[..., None, :]
+        nw = n * self.W[None, :, None]
+        H = np.empty((4, ng, E, 3, 3))
+        H[0] = C[0, 0] * oxx + C[2, 2] * oyy
+        H[3] = C[1, 1] * oyy + C[2, 2] * oxx
+        H[1] = C[0, 1] * oxy + C[2, 2] * oxy.swapaxes(-1, -2)
+        for i in range(3):                             # initial-stress part: n_ab I
+            H[0, :, :, i, i] += nw[0]
+            H[3, :, :, i, i] += nw[1]
+            H[1, :, :, i, i] += nw[2]
+        H[2] = H[1].swapaxes(-1, -2)
+        nq = self.n
+        Z = np.matmul(self.TYt[:, None], H.reshape(4, nq, nq, E * 9))       # (4, gx, 16, E*9)
+        Kc = (self.TXf @ Z.reshape(4 * nq, 16 * E * 9)).reshape(256, E, 3, 3)
+        return Kc[self.ab_map].transpose(2, 0, 1, 3, 4)
 
 
 class Plate(ElementFamily):
@@ -122,17 +187,12 @@ class Plate(ElementFamily):
         # group elements by size so that shape-function tables are shared (uniform meshes: 1 group)
         sizes, self._group = np.unique(np.round(size, 14), axis=0, return_inverse=True)
         self._group = self._group.ravel()
-        self._tables = []
-        for a, b in sizes:
-            xi, eta, W = _grid_rule(self.quadrature, a, b)
-            f = _bicubic(xi, eta, a, b)
-            self._tables.append((np.stack([f["N_x"], f["N_y"]]), W))  # (2, ngp, 16), (ngp,)
         self._sizes = sizes
+        self._tables = [_SumFactorTables(a, b, self.quadrature) for a, b in sizes]
         self._G0 = np.empty((self.nel, self.quadrature**2, 2, 2))
         for gi, idx in self._groups():
-            Dn, _ = self._tables[gi]
-            R0 = np.einsum("dgs,esi->egdi", Dn, X0[idx])
-            self._G0[idx] = np.einsum("egdi,egfi->egdf", R0, R0)
+            R0 = self._tables[gi].gradients(X0[idx])
+            self._G0[idx] = np.einsum("dgei,fgei->egdf", R0, R0)
         self._m = self._k = self._mv = None
 
     @classmethod
@@ -188,66 +248,54 @@ class Plate(ElementFamily):
         self._m, self._k, self._mv = m, k, mv
 
     # -- nonlinear membrane part -------------------------------------------------------------
-    def _strain_stress(self, Dn: np.ndarray, X: np.ndarray, G0: np.ndarray):
-        R = np.einsum("dgs,esi->egdi", Dn, X)             # (e, g, 2, 3): r_x, r_y
-        G = np.einsum("egdi,egfi->egdf", R, R)
-        Ev = np.stack([0.5 * (G[..., 0, 0] - G0[..., 0, 0]), 0.5 * (G[..., 1, 1] - G0[..., 1, 1]),
-                       G[..., 0, 1] - G0[..., 0, 1]], axis=-1)   # Voigt, engineering shear
-        n = Ev @ self.C.T                                   # membrane forces per unit length
+    # Layout: gradients R[d, g, e, i] (d: x or y derivative, g: Gauss point, e: element,
+    # i: component) come from one GEMM of the shape-derivative table with all elements' nodal
+    # vectors, and the tangent uses sum factorisation over the tensor-product Gauss grid.
+    def _membrane(self, T: "_SumFactorTables", X: np.ndarray, G0: np.ndarray):
+        R = T.gradients(X)                                          # (2, g, e, 3)
+        Gxx = np.einsum("gei,gei->ge", R[0], R[0])
+        Gyy = np.einsum("gei,gei->ge", R[1], R[1])
+        Gxy = np.einsum("gei,gei->ge", R[0], R[1])
+        G0t = G0.transpose(1, 0, 2, 3)                               # (g, e, 2, 2)
+        Ev = np.stack([0.5 * (Gxx - G0t[..., 0, 0]), 0.5 * (Gyy - G0t[..., 1, 1]), Gxy - G0t[..., 0, 1]])
+        n = np.tensordot(self.C, Ev, axes=(1, 0))                   # (3, g, e) membrane forces
         return R, Ev, n
 
     def nonlinear_energy(self, X: np.ndarray) -> np.ndarray:
         X = self._check(X)
         U = np.empty(self.nel)
         for gi, idx in self._groups():
-            Dn, W = self._tables[gi]
-            _, Ev, n = self._strain_stress(Dn, X[idx], self._G0[idx])
-            U[idx] = 0.5 * np.einsum("g,egv,egv->e", W, Ev, n)
+            T = self._tables[gi]
+            _, Ev, n = self._membrane(T, X[idx], self._G0[idx])
+            U[idx] = 0.5 * np.einsum("g,vge,vge->e", T.W, Ev, n)
         return U
 
     def nonlinear_force(self, X: np.ndarray) -> np.ndarray:
         X = self._check(X)
         Q = np.empty_like(X)
         for gi, idx in self._groups():
-            Dn, W = self._tables[gi]
-            Q[idx] = self._force(Dn, W, *self._strain_stress(Dn, X[idx], self._G0[idx]))[0]
+            T = self._tables[gi]
+            R, _, n = self._membrane(T, X[idx], self._G0[idx])
+            Q[idx] = T.force(R, n)
         return Q
 
-    @staticmethod
-    def _force(Dn, W, R, Ev, n):
-        S = np.empty(n.shape[:-1] + (2, 2))
-        S[..., 0, 0], S[..., 1, 1] = n[..., 0], n[..., 1]
-        S[..., 0, 1] = S[..., 1, 0] = n[..., 2]
-        P = np.einsum("egdf,egfi->egdi", S, R) * W[None, :, None, None]
-        return np.einsum("dgs,egdi->esi", Dn, P), S
-
     def nonlinear_force_and_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Q, B = self.nonlinear_force_and_tangent_blocks(X)
+        return Q, B.transpose(0, 1, 3, 2, 4)
+
+    def nonlinear_force_and_tangent_blocks(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q_nl`` and the tangent as 3x3 blocks, shape (nel, 16, 16, 3, 3) (the assembly layout)."""
         X = self._check(X)
         Q = np.empty_like(X)
-        K = np.empty((self.nel, 16, 3, 16, 3))
-        eye = np.eye(3)
+        K = np.empty((self.nel, 16, 16, 3, 3))
         for gi, gidx in self._groups():
-            Dn, W = self._tables[gi]
-            sqW = np.sqrt(W)
+            T = self._tables[gi]
             ids = np.arange(self.nel)[gidx]
             for start in range(0, ids.size, _CHUNK):
-                idx = ids[start:start + _CHUNK]
-                R, Ev, n = self._strain_stress(Dn, X[idx], self._G0[idx])
-                Q[idx], S = self._force(Dn, W, R, Ev, n)
-                # geometric (initial-stress) part: scalar, times I_3
-                WD = Dn * W[None, :, None]
-                Kg = np.einsum("dga,egdf,fgb->eab", WD, S, Dn, optimize=True)
-                # material part: B^T C B with B rows (eps_xx, eps_yy, gamma_xy)
-                B = np.empty((idx.size, Dn.shape[1], 3, 16, 3))
-                B[:, :, 0] = Dn[0][None, :, :, None] * R[:, :, None, 0, :]
-                B[:, :, 1] = Dn[1][None, :, :, None] * R[:, :, None, 1, :]
-                B[:, :, 2] = (Dn[0][None, :, :, None] * R[:, :, None, 1, :]
-                              + Dn[1][None, :, :, None] * R[:, :, None, 0, :])
-                Bt = np.einsum("vw,egvaj->egwaj", self._Lc, B) * sqW[None, :, None, None, None]
-                Bt = Bt.reshape(idx.size, -1, 48)
-                Km = np.matmul(Bt.transpose(0, 2, 1), Bt).reshape(idx.size, 16, 3, 16, 3)
-                Km += Kg[:, :, None, :, None] * eye[None, None, :, None, :]
-                K[idx] = Km
+                idx = ids[start:start + _CHUNK] if ids.size > _CHUNK else gidx
+                R, _, n = self._membrane(T, X[idx], self._G0[idx])
+                Q[idx] = T.force(R, n)
+                K[idx] = T.tangent_blocks(R, n, self.C)
         return Q, K
 
     def pressure_force_and_tangent(self, X: np.ndarray, p: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:

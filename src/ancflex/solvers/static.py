@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._threads import single_threaded_blas
 from ..errors import ConvergenceError, InputError, SingularSystemError
 from ._linalg import Factorized, saddle_matrix
 
@@ -69,6 +70,7 @@ class StaticResult:
         return path
 
 
+@single_threaded_blas
 def solve_static(system, *, n_steps: int = 10, t: float = 1.0, q_start: np.ndarray | None = None,
                  tol: float = NEWTON_RTOL, max_iter: int = NEWTON_MAXITER,
                  max_cuts: int = MAX_CUTS) -> StaticResult:
