@@ -76,7 +76,7 @@ def test_tangent_and_force_match_finite_differences(rng):
         d[j] = eps
         fd = (m.internal_force(q + d) - m.internal_force(q - d)) / (2 * eps)
         assert np.abs(fd - K[:, j]).max() < 1e-6 * np.abs(K).max()
-        e = lambda x: m.energy(x, np.zeros(m.ndof))["elastic"]
+        e = lambda x: m.energies(x, np.zeros(m.ndof))["elastic"]
         assert (e(q + d) - e(q - d)) / (2 * eps) == pytest.approx(f[j], abs=1e-6 * np.abs(f).max())
     assert np.allclose(K, K.T, atol=1e-9 * np.abs(K).max())
 

@@ -497,8 +497,12 @@ class Model:
         return np.concatenate([c.second_time_derivative(t, q) for c in act]) if act else np.zeros(0)
 
     # -- energies and output ----------------------------------------------------------------------
-    def energy(self, q: np.ndarray, v: np.ndarray) -> dict[str, float]:
-        """Kinetic, elastic (constant + nonlinear) and gravitational potential energy."""
+    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Total mechanical energy (kinetic + elastic + potential of gravity and dead loads)."""
+        return self.energies(q, v)["total"]
+
+    def energies(self, q: np.ndarray, v: np.ndarray) -> dict[str, float]:
+        """Kinetic, elastic (constant + nonlinear) and potential energy, and their total."""
         self.finalize()
         T = 0.5 * float(v @ (self._M @ v))
         dq = q - self.q_ref
