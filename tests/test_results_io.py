@@ -101,3 +101,12 @@ def test_crashed_process_keeps_flushed_steps(tmp_path):
     np.testing.assert_allclose(res.t, np.arange(21) * 1e-3, atol=1e-15)
     assert res.status == -1 and not res.success and "incomplete" in res.message
     assert not read_metadata(path)["complete"]
+
+
+def test_progress_bar(capsys):
+    sol = simulate(Pendulum(1.0), (0.0, 0.05), 1e-2, progress=True)
+    assert sol.success
+    err = capsys.readouterr().err
+    assert "t=0.05/0.05 s" in err
+    simulate(Pendulum(1.0), (0.0, 0.05), 1e-2, progress=False)
+    assert capsys.readouterr().err == ""
