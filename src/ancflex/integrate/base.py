@@ -334,8 +334,8 @@ class Integrator:
                 if 0.5 * h < self.min_step * (1.0 - 1e-12):
                     self.failure = exc
                     self.status = "failed"
-                    self.message = (f"step failed at t={st.t:.9g} (step {h:.3g}, min_step "
-                                    f"{self.min_step:.3g}): {exc.message}")
+                    self.message = (f"step from t={st.t:.9g} failed with h={h:.3g} (no further "
+                                    f"reduction: min_step={self.min_step:.3g}): {exc.message}")
                     return self.message
                 h *= 0.5
                 self.h = min(self.h, h)

@@ -30,8 +30,8 @@ frequencies (``rho_inf = 0``: asymptotic annihilation).  For the index-3 DAE
 ``rho_inf = 1`` (``alpha_m = alpha_f = 1/2``) leaves the parasitic root ``-alpha_m/(1 -
 alpha_m) = -1`` of the acceleration recurrence undamped: with linear constraints this is
 harmless (a pinned linear spring chain conserves energy to 1e-14), with nonlinear ones the
-multiplier error grows (a 150-degree pendulum: ~1e-4 after 1 s, ~1 after 4 s), so a warning is
-issued; Arnold & Bruels' convergence proof needs ``rho_inf < 1``.  The method is second order in q and
+multiplier error grows (a 150-degree pendulum, h = 2e-3: max error 5e-4 in the first second,
+2 in the fourth), so a warning is issued; Arnold & Bruels' convergence proof needs ``rho_inf < 1``.  The method is second order in q and
 v (and, with the perturbed starting value below, in ``\\dot v`` and ``lambda``).
 
 **Newton iteration.**  Unknowns are ``q_{n+1}`` and ``lam_{n+1}``; ``a``, ``v``, ``\\dot
@@ -152,7 +152,7 @@ class GeneralizedAlpha(Integrator):
                 "rho_inf = 1 does not damp the (-1)^n mode of the accelerations and "
                 "multipliers of the index-3 DAE (Arnold & Bruels 2007 need rho_inf < 1); with "
                 "nonlinear constraints it was seen to grow without bound (pendulum: lambda "
-                "error x1e4 in 4 s).  Use rho_inf <= 0.99 for long runs.", AncflexWarning,
+                "error from 5e-4 to 2 within 4 s).  Use rho_inf <= 0.99 for long runs.", AncflexWarning,
                 stacklevel=2)
 
     def method_metadata(self) -> dict:
