@@ -1,0 +1,13 @@
+"""Craig-Bampton component mode synthesis that keeps large rotation (seed eqs. 7-9).
+
+``reduce(model, boundary=..., modes=...)`` returns a :class:`ReducedModel` with the same face
+as :class:`ancflex.model.Model`, so the static, modal and dynamic solvers run it unchanged;
+``ReducedModel.expand(e)`` maps reduced states back to full coordinates.
+"""
+from .craig_bampton import (ComponentBasis, FullOrderNonlinearForce, ProjectionWarning,
+                            ReducedModel, reduce)
+from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape
+
+__all__ = ["reduce", "ReducedModel", "ComponentBasis", "FullOrderNonlinearForce",
+           "ProjectionWarning", "Enrichment", "LoadRitz", "ModalDerivatives", "POD",
+           "ReferenceShape"]
