@@ -39,6 +39,7 @@ FAMILIES = {
     "plate": ("ancflex.elements.plate", "Plate"),
     "cable": ("ancflex.elements.cable", "Cable"),
     "beam3d": ("ancflex.elements.beam3d", "Beam3D"),
+    "rigid": ("ancflex.elements.rigid", "RigidBody"),
 }
 
 
@@ -181,6 +182,88 @@ class Model:
             body.groups.append(len(self.groups) - 1)
         self.bodies[name] = body
         return body
+
+    def add_rigid_body(self, mass: float, inertia, position, orientation=None, *,
+                       name: str | None = None) -> Body:
+        """A rigid body in natural coordinates (node kinds ``r, r_x, r_y, r_z``).
+
+        Parameters
+        ----------
+        mass : float
+        inertia : array (3, 3)
+            Inertia tensor about the centre of mass, in body axes [kg m^2].
+        position : array (3,)
+            Centre of mass.
+        orientation : array (3, 3), optional
+            Rotation matrix whose columns are the body axes (default identity).
+
+        The body's frame is kept orthonormal by a :class:`~ancflex.constraints.joints.RigidFrame`
+        constraint; its node set ``"center"`` is the body node.
+        """
+        from .constraints.joints import RigidFrame
+        if self.dim != 3:
+            raise InputError("rigid bodies with rotation need a 3D model; use add_point_mass in 2D")
+        R = np.eye(3) if orientation is None else np.asarray(orientation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-10) or np.linalg.det(R) < 0:
+            raise InputError("rigid body orientation must be a rotation matrix")
+        name = name or f"body{len(self.bodies)}"
+        if name in self.bodies:
+            raise InputError(f"a body named '{name}' exists already")
+        coords = np.vstack([np.asarray(position, dtype=float)[None], R.T])[None]   # rows: r, e1, e2, e3
+        node = self.add_nodes(("r", "r_x", "r_y", "r_z"), coords)
+        conn = np.array([[self.scalar_index(int(node[0]), k) for k in ("r", "r_x", "r_y", "r_z")]])
+        fam = family_class("rigid")(coords, mass, inertia)
+        self.groups.append(ElementGroup(fam, conn, name))
+        body = Body(name, self, node, {"center": node, "all": node}, [len(self.groups) - 1])
+        self.bodies[name] = body
+        self.add_constraint(RigidFrame(self.dofs(node, ("r_x", "r_y", "r_z")), name=f"{name} frame"))
+        return body
+
+    def attach(self, node: int, body: Body, kinds=("r",), name: str = "") -> Constraint:
+        """Attach a node's coordinates to a rigid body at their reference body-frame location.
+
+        ``r = r_b + sum_k s_k e_k`` (and for a gradient kind ``g = sum_k a_k e_k``), linear in q.
+        """
+        from .constraints.joints import LinearConstraint
+        bnode = int(body.nodes[0])
+        if self.node_kinds[bnode] != ("r", "r_x", "r_y", "r_z") or body.groups == []:
+            raise InputError(f"'{body.name}' is not a rigid body")
+        ref = self.reference_coordinates().reshape(self.nscalar, self.dim)
+        rb = ref[self.scalar_index(bnode, "r")]
+        Rb = np.stack([ref[self.scalar_index(bnode, k)] for k in ("r_x", "r_y", "r_z")], axis=1)
+        rows, cols, vals = [], [], []
+        row = 0
+        for kind in (kinds,) if isinstance(kinds, str) else kinds:
+            x = ref[self.scalar_index(int(node), kind)]
+            s = Rb.T @ (x - rb) if kind == "r" else Rb.T @ x
+            for i in range(3):
+                rows.append(row); cols.append(self.scalar_index(int(node), kind) * 3 + i); vals.append(1.0)
+                if kind == "r":
+                    rows.append(row); cols.append(self.scalar_index(bnode, "r") * 3 + i); vals.append(-1.0)
+                for k, kk in enumerate(("r_x", "r_y", "r_z")):
+                    rows.append(row); cols.append(self.scalar_index(bnode, kk) * 3 + i); vals.append(-s[k])
+                row += 1
+        A = sp.csr_array((vals, (rows, cols)), shape=(row, self.ndof))
+        return self.add_constraint(LinearConstraint(A, np.zeros(row), name=name or f"attach {node}"))
+
+    def couple(self, nodes_a, nodes_b, kinds=("r",), *, keep_offset: bool = True, name: str = "") -> Constraint:
+        """Make coordinates of two node lists move together (node coupling)."""
+        from .constraints.joints import Coupling
+        a = self.dofs(nodes_a, kinds)
+        b = self.dofs(nodes_b, kinds)
+        q0 = self.reference_coordinates()
+        off = (q0[a] - q0[b]) if keep_offset else np.zeros(a.size)
+        return self.add_constraint(Coupling(a, b, self.ndof, offset=off, name=name or "coupling"))
+
+    def add_latch(self, nodes, kinds=("r",), components=None, *, position=None, engaged: bool = False,
+                  name: str = "latch"):
+        """A latch on coordinates, switched by events (see :class:`~ancflex.constraints.joints.Latch`)."""
+        from .constraints.joints import Latch
+        lt = Latch(self.dofs(nodes, kinds, components), position=position, engaged=engaged, name=name)
+        if engaged and position is None:
+            lt.values = self.reference_coordinates()[lt.dofs()]
+        self.constraint_set.append(lt)
+        return lt
 
     def add_point_mass(self, node: int, mass: float) -> None:
         """A lumped mass at a node's position coordinate (a rigid particle when alone)."""
@@ -488,6 +571,23 @@ class Model:
             return sp.csr_array((0, self.ndof))
         return sp.csr_array(sp.vstack([c.jacobian(t, q, self.ndof) for c in act], format="csr"))
 
+    @property
+    def linear_constraints(self) -> bool:
+        """True when every active constraint is linear in q (constant Jacobian)."""
+        return all(c.linear for c in self.active_constraints())
+
+    def constraint_force_jacobian(self, t: float, q: np.ndarray, lam: np.ndarray):
+        """``d(C_q^T lam)/dq``: the constraints' geometric stiffness (zero for linear ones)."""
+        out = sp.csr_array((self.ndof, self.ndof))
+        k = 0
+        for c in self.active_constraints():
+            m = c.size()
+            J = c.force_jacobian(t, q, lam[k:k + m], self.ndof)
+            if J is not None:
+                out = out + J
+            k += m
+        return sp.csr_array(out)
+
     def constraint_time_derivative(self, t: float, q: np.ndarray) -> np.ndarray:
         act = self.active_constraints()
         return np.concatenate([c.time_derivative(t, q) for c in act]) if act else np.zeros(0)
@@ -510,6 +610,7 @@ class Model:
         Unl = float(sum(g.family.nonlinear_energy(self._element_coords(g, q)).sum() for g in self.groups))
         V = -float(self._gravity_force @ dq)
         V += sum(ld.potential(q, self.q_ref) for ld in self.loads if ld.conservative)
+        V += sum(ef.potential(q) for ef in self.extra_forces if hasattr(ef, "potential"))
         return {"kinetic": T, "elastic": Uc + Unl, "potential": V, "total": T + Uc + Unl + V}
 
     def node_positions(self, q: np.ndarray, nodes=None) -> np.ndarray:

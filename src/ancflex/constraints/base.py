@@ -45,6 +45,10 @@ class Constraint(ABC):
         """Global coordinates this constraint touches (used to choose reduction boundaries)."""
         return np.empty(0, dtype=int)
 
+    def force_jacobian(self, t: float, q: np.ndarray, lam: np.ndarray, ndof: int):
+        """``d(C_q^T lam)/dq`` (None for constraints linear in q)."""
+        return None
+
 
 class CoordinateConstraint(Constraint):
     """``q[dofs] = target(t)``: fixes or prescribes selected coordinates.
