@@ -12,7 +12,8 @@ import ancflex
 from ancflex.constraints.base import Constraint
 from ancflex.errors import InputError, SingularSystemError
 from ancflex.mesh.base import ElementBlock, Mesh
-from ancflex.reduction import POD, LoadRitz, ModalDerivatives, ProjectionWarning, reduce
+from ancflex.reduction import (POD, LoadRitz, ModalDerivatives, ProjectionWarning, TangentModes,
+                               reduce)
 from ancflex.solvers import modal_analysis, solve_static
 
 from .conftest import random_rotation
@@ -119,6 +120,7 @@ def enrichment_cases(model):
         "load ritz": dict(modes=2, enrich=[LoadRitz()]),
         "modal derivatives": dict(modes=3, enrich=[ModalDerivatives(max_vectors=6)]),
         "pod": dict(modes=2, enrich=[POD(q_static, n_vectors=3)]),
+        "tangent modes": dict(modes=1, enrich=[TangentModes(3)]),
         "all enrichments": dict(modes=3, enrich=[LoadRitz(), ModalDerivatives(max_vectors=4),
                                                  POD(q_static, energy=0.999)]),
     }
@@ -499,3 +501,101 @@ def test_multibody_components_are_block_diagonal_and_agree_with_full():
         reduce(model, bodies=["c"])
     with pytest.raises(InputError, match="unknown option"):
         reduce(model, bodies={"a": {"mode": 2}})
+
+
+# ------------------------------------------------------------------------------ dynamics
+def _has_integrator():
+    try:
+        return hasattr(importlib.import_module("ancflex.integrate"), "simulate")
+    except ImportError:
+        return False
+
+
+needs_integrator = pytest.mark.skipif(not _has_integrator(), reason="ancflex.integrate.simulate missing")
+
+
+def position_error(model, full, red, sol):
+    """Max node-position difference over the run (reduced interpolated to the full times)."""
+    Pf = np.array([model.node_positions(q) for q in full.q]).reshape(len(full.t), -1)
+    Pr = np.array([model.node_positions(q) for q in red.expand(sol.q)]).reshape(len(sol.t), -1)
+    Pi = np.column_stack([np.interp(full.t, sol.t, Pr[:, j]) for j in range(Pr.shape[1])])
+    return float(np.abs(Pi - Pf).max())
+
+
+@needs_integrator
+def test_all_modes_trajectory_matches_full_falling_plate():
+    from ancflex.integrate import simulate
+    model, _ = plate_model()
+    opts = dict(rho_inf=0.9, rtol=1e-11, atol=1e-13, newton="full")
+    full = simulate(model, (0.0, 0.2), 2e-3, **opts)
+    red = reduce(model, modes="all")
+    sol = simulate(red, (0.0, 0.2), 2e-3, **opts)
+    assert np.array_equal(sol.t, full.t)
+    q = red.expand(sol.q)
+    fall = np.abs(full.q - full.q[0]).max()
+    assert np.abs(q - full.q).max() < 1e-10 * fall
+    # the reaction forces of the pin are the same (physical boundary coordinates)
+    np.testing.assert_allclose(sol.lam, full.lam, atol=1e-8 * np.abs(full.lam).max())
+
+
+@needs_integrator
+def test_falling_plate_33_dof_error_decreases_with_modes():
+    """The seed's falling plate (E = 0.1 MPa): 2 boundary nodes, 3 modes -> 33 DOF."""
+    from ancflex.integrate import simulate
+    model, body = plate_model()
+    full = simulate(model, (0.0, 0.3), 1e-3, rho_inf=0.9)
+    errs = {}
+    for n in (0, 3, 12):
+        red = reduce(model, boundary=["corner_00", "corner_11"], modes=n)
+        errs[red.ndof] = position_error(model, full, red, simulate(red, (0.0, 0.3), 1e-3, rho_inf=0.9))
+    assert list(errs) == [24, 33, 60]
+    e = list(errs.values())
+    assert e[0] > e[1] > e[2], errs
+    fall = np.abs(np.array([model.node_positions(q) for q in full.q]) - model.node_positions(full.q[0])).max()
+    assert fall > 0.4 and errs[33] < 0.25 * fall, (errs, fall)
+
+
+@needs_integrator
+def test_cable_pendulum_error_decreases_with_modes():
+    from ancflex.integrate import simulate
+    model, body = cable_model(dim=2, nel=8, E=2e7, d=0.005)
+    model.fix(body.node_set("start"))
+    model.set_gravity([0.0, -9.81])
+    full = simulate(model, (0.0, 0.6), 2e-3, rho_inf=0.9)
+    tip = model.node_positions(full.q[-1], body.node_set("end"))[0]
+    assert tip[1] < -0.5                                    # swung down: large rotation
+    errs = []
+    for n in (0, 1, 2, 4):
+        red = reduce(model, boundary=["start", "end"], modes=n)
+        errs.append(position_error(model, full, red, simulate(red, (0.0, 0.6), 2e-3, rho_inf=0.9)))
+    assert all(a > b for a, b in zip(errs, errs[1:])), errs
+    red = reduce(model, modes="all")
+    assert position_error(model, full, red, simulate(red, (0.0, 0.6), 2e-3, rho_inf=0.9)) < 1e-8
+
+
+@needs_integrator
+@pytest.mark.skipif(not beam3d_available(), reason="ancflex.elements.beam3d is not there yet")
+def test_beam3d_pendulum_reduces():
+    """24-DOF beam falling as a pendulum (large rotation).
+
+    The lowest modes of the beam's constant part are cross-section-gradient fields that
+    the nonlinear (shear) part stiffens, so Craig-Bampton modes of ``k`` barely help here
+    (measured: 0.204 m with 0 to 8 modes); the modes of the linearised tangent do.
+    """
+    from ancflex.elements.cable import Section
+    from ancflex.integrate import simulate
+    kinds = ("r", "r_x", "r_y", "r_z")
+    model = ancflex.Model(3)
+    body = model.add_mesh(line_mesh(3, 1.0, 6, family="beam3d", kinds=kinds), name="beam",
+                          material=ancflex.Material(E=2e7, rho=7800.0), section=Section.circle(0.01))
+    model.fix(body.node_set("start"))
+    model.set_gravity([0.0, 0.0, -9.81])
+    full = simulate(model, (0.0, 0.6), 2e-3, rho_inf=0.9)
+    red = reduce(model, modes="all")
+    assert position_error(model, full, red, simulate(red, (0.0, 0.6), 2e-3, rho_inf=0.9)) < 1e-8
+    errs = []
+    for n in (1, 4, 8):
+        red = reduce(model, boundary=["start", "end"], modes=0, enrich=[TangentModes(n)])
+        errs.append(position_error(model, full, red, simulate(red, (0.0, 0.6), 2e-3, rho_inf=0.9)))
+    assert all(a > b for a, b in zip(errs, errs[1:])), errs
+    assert errs[-1] < 0.5 * errs[0], errs

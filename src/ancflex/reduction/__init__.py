@@ -6,8 +6,8 @@ as :class:`ancflex.model.Model`, so the static, modal and dynamic solvers run it
 """
 from .craig_bampton import (ComponentBasis, FullOrderNonlinearForce, ProjectionWarning,
                             ReducedModel, reduce)
-from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape
+from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape, TangentModes
 
 __all__ = ["reduce", "ReducedModel", "ComponentBasis", "FullOrderNonlinearForce",
            "ProjectionWarning", "Enrichment", "LoadRitz", "ModalDerivatives", "POD",
-           "ReferenceShape"]
+           "ReferenceShape", "TangentModes"]

@@ -227,3 +227,43 @@ class POD(Enrichment):
     def apply(self, ctx) -> int:
         return ctx.add(self.candidates(ctx), self.label, rtol=self.rtol,
                        max_vectors=self.max_vectors, energy=self.energy)
+
+
+class TangentModes(Enrichment):
+    """Fixed-interface modes of the *linearised* stiffness ``K_0 = K_c + K_t(q_ref)``.
+
+    The Craig-Bampton modes use the constant part only.  When that part is much softer than the
+    nonlinear one on some fields (the 24-DOF beam: rotating the cross-section gradients against
+    the axis costs only the small ``|d_1'|^2`` weight in ``k`` but the shear stiffness in
+    ``Q_nl``), its lowest modes are such fields and do not help; the lowest modes of ``K_0``
+    do.  Each full-coordinate mode gives its ``dim`` component columns as scalar vectors.
+
+    Parameters
+    ----------
+    n : int
+        Number of lowest full-coordinate modes of ``(K_0,ii, M_ii)`` to use.
+    """
+
+    label = "tangent mode"
+
+    def __init__(self, n: int, *, max_vectors: int | None = None, rtol: float = DEFAULT_RTOL):
+        super().__init__(max_vectors=max_vectors, rtol=rtol)
+        if isinstance(n, bool) or int(n) < 1:
+            raise InputError(f"TangentModes: n must be a count >= 1, got {n!r}")
+        self.n = int(n)
+
+    def candidates(self, ctx) -> np.ndarray:
+        import scipy.linalg as sla
+        model, d = ctx.model, ctx.dim
+        I = ctx.interior_dofs
+        _, K0 = model.internal_force_and_tangent(model.reference_coordinates())
+        K = sp.csr_array(K0)[I][:, I]
+        M = sp.csr_array(model.mass())[I][:, I]
+        n = min(self.n, I.size)
+        if I.size <= 2000:
+            Kd, Md = K.toarray(), M.toarray()
+            _, Y = sla.eigh(0.5 * (Kd + Kd.T), 0.5 * (Md + Md.T), subset_by_index=[0, n - 1])
+        else:
+            _, Y = spla.eigsh(sp.csc_array(K), k=n, M=sp.csc_array(M), sigma=0.0, which="LM")
+        ni = ctx.interior.size
+        return Y.reshape(ni, d * n)
