@@ -496,7 +496,7 @@ def test_multibody_components_are_block_diagonal_and_agree_with_full():
     nb = (ca.boundary.size + cb.boundary.size) * 3
     assert per.ndof == nb + 2 * 3 + (3 + 1) * 3
     err = np.linalg.norm(per.expand(solve_static(per, n_steps=4).q_final) - full)
-    assert err < 0.2 * np.linalg.norm(full - model.reference_coordinates())
+    assert err < 0.1 * np.linalg.norm(full - model.reference_coordinates())   # measured 0.037
     with pytest.raises(InputError, match="no body"):
         reduce(model, bodies=["c"])
     with pytest.raises(InputError, match="unknown option"):
