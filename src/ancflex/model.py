@@ -567,9 +567,18 @@ class Model:
 
     def constraint_jacobian(self, t: float, q: np.ndarray) -> sp.csr_array:
         act = self.active_constraints()
+        # linear constraints have a constant Jacobian: cache it per active set
+        key = tuple(id(c) for c in act)
+        cached = getattr(self, "_cq_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         if not act:
-            return sp.csr_array((0, self.ndof))
-        return sp.csr_array(sp.vstack([c.jacobian(t, q, self.ndof) for c in act], format="csr"))
+            Cq = sp.csr_array((0, self.ndof))
+        else:
+            Cq = sp.csr_array(sp.vstack([c.jacobian(t, q, self.ndof) for c in act], format="csr"))
+        if all(c.linear for c in act):
+            self._cq_cache = (key, Cq)
+        return Cq
 
     @property
     def linear_constraints(self) -> bool:

@@ -1,0 +1,143 @@
+"""Figures and animations of deformed bodies (matplotlib, no screen needed).
+
+Surfaces are drawn from the element interpolation itself (``family.points``), so a bicubic
+plate is shown as the smooth surface the model computes, not as straight lines between nodes.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _mpl():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def body_surfaces(model, q: np.ndarray, n: int = 6) -> list[tuple[str, np.ndarray]]:
+    """Per element group: ``("plate", (nel, n, n, 3))`` grids or ``("line", (nel, n, dim))`` polylines."""
+    out = []
+    Q = np.asarray(q).reshape(model.nscalar, model.dim)
+    for g in model.groups:
+        fam = g.family
+        name = type(fam).__name__
+        if name == "RigidBody":
+            continue
+        X = Q[g.scalar_conn]
+        pts = fam.points(X, n)
+        if name == "Plate":
+            out.append(("plate", pts.reshape(fam.nel, n, n, 3)))
+        else:
+            out.append(("line", pts))
+    return out
+
+
+def draw(ax, model, q, *, color="C0", alpha=0.85, n=6, label=None, wire=False):
+    """Draw the deformed model on a 3D axis."""
+    first = True
+    for kind, P in body_surfaces(model, q, n):
+        if kind == "plate":
+            for grid in P:
+                if wire:
+                    ax.plot_wireframe(grid[..., 0], grid[..., 1], grid[..., 2], color=color,
+                                      linewidth=0.6, alpha=alpha)
+                else:
+                    ax.plot_surface(grid[..., 0], grid[..., 1], grid[..., 2], color=color, alpha=alpha,
+                                    linewidth=0.2, edgecolor="k", shade=True)
+            if label and first:
+                ax.plot([], [], [], color=color, label=label)
+                first = False
+        else:
+            for line in P:
+                z = line[:, 2] if line.shape[1] == 3 else np.zeros(len(line))
+                ax.plot(line[:, 0], line[:, 1], z, color=color, label=label if first else None)
+                first = False
+
+
+def set_equal(ax, pts: np.ndarray) -> None:
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c, r = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) or 1.0
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_zlabel("Z [m]")
+
+
+def _all_points(model, qs):
+    return np.concatenate([np.concatenate([P.reshape(-1, P.shape[-1]) for _, P in body_surfaces(model, q, 4)])
+                           for q in qs])
+
+
+def snapshots_side_by_side(path, panels, times, *, title=None, view=(20, -60)) -> Path:
+    """One 3D panel per entry of ``panels`` = [(label, model, q_list)], each showing the
+    states at ``times`` overlaid with colours from early (light) to late (dark)."""
+    plt = _mpl()
+    fig = plt.figure(figsize=(5.2 * len(panels), 5.0))
+    allpts = np.concatenate([_all_points(m, qs) for _, m, qs in panels])
+    cmap = plt.get_cmap("viridis")
+    for k, (label, model, qs) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1, projection="3d")
+        for j, (q, t) in enumerate(zip(qs, times)):
+            draw(ax, model, q, color=cmap(j / max(1, len(qs) - 1)), alpha=0.75,
+                 label=f"t = {t:.2f} s")
+        set_equal(ax, allpts)
+        ax.view_init(*view)
+        ax.set_title(label)
+        if k == 0:
+            ax.legend(loc="upper left", fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def animate(path, panels, times, *, fps: int = 20, view=(20, -60), title=None) -> Path:
+    """An animation (GIF) of the panels [(label, model, q_list)] over ``times``."""
+    plt = _mpl()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    fig = plt.figure(figsize=(5.0 * len(panels), 4.8))
+    axes = [fig.add_subplot(1, len(panels), k + 1, projection="3d") for k in range(len(panels))]
+    allpts = np.concatenate([_all_points(m, qs[:: max(1, len(qs) // 10)]) for _, m, qs in panels])
+
+    def frame(i):
+        for ax, (label, model, qs) in zip(axes, panels):
+            ax.cla()
+            draw(ax, model, qs[i], color="C0")
+            set_equal(ax, allpts)
+            ax.view_init(*view)
+            ax.set_title(f"{label}\nt = {times[i]:.3f} s")
+        return []
+
+    anim = FuncAnimation(fig, frame, frames=len(times), blit=False)
+    path = Path(path)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path
+
+
+def time_series(path, t, series, *, ylabel, title=None, logy=False) -> Path:
+    """Lines ``series = [(label, y)]`` over ``t``."""
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, y in series:
+        (ax.semilogy if logy else ax.plot)(t, y, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
