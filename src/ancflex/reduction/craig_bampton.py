@@ -575,6 +575,14 @@ class ReducedModel:
     def active_constraints(self):
         return self.model.active_constraints()
 
+    @property
+    def linear_constraints(self) -> bool:
+        """``C(T e)`` is linear in ``e`` exactly when ``C(q)`` is linear in ``q``."""
+        lc = getattr(self.model, "linear_constraints", None)
+        if lc is not None:
+            return bool(lc)
+        return all(getattr(c, "linear", False) for c in self.model.active_constraints())
+
     def n_constraints(self) -> int:
         return self.model.n_constraints()
 
