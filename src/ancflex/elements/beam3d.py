@@ -33,6 +33,12 @@ Locking remedies (both on by default, both switchable so that their effect can b
 * ``shear_interpolation="linear"``: the axial gradient in the shear strains is the linear
   interpolation of the nodal ``r_x`` (same order as ``d_1, d_2``) instead of the Hermite
   ``r_0'``; ``"hermite"`` uses ``r_0'`` (shear locks in bending under a varying moment).
+* ``section_strain="nodal"``: the cross-section strains ``E_yy, E_zz, γ_yz`` are the linear
+  interpolation of their nodal values (``(|r_y^a|^2 - 1)/2`` etc. at node ``a``) instead of
+  the strains of the interpolated directors (``"interpolated"``).  Under a large rotation
+  per element the linearly interpolated director shortens between the nodes (by
+  ``cos(Δθ/2)``), which the interpolated strain penalises with the axial stiffness ``E A``:
+  a cross-section locking that keeps a 16-element beam from rolling up under ``2π EI/L``.
 
 ``formulation="continuum"`` is the classical comparison: all elastic energy is the
 Green-Lagrange energy of ``r(x, y, z)`` integrated over the section (``k = 0``); it shows
@@ -64,6 +70,9 @@ _RX = [1, 5]           # r_x at node 0, 1 (for the linear shear interpolation)
 
 # Gradient columns evaluated at each integration point.
 _C_AX, _C_Y, _C_Z, _C_SH, _C_XX, _C_YX, _C_ZX = range(7)
+# Nodal directors weighted by sqrt(N_a) (section_strain="nodal"): |C_Y0|^2 + |C_Y1|^2 is the
+# linear interpolation N0 |r_y^0|^2 + N1 |r_y^1|^2 of the nodal values.
+_C_Y0, _C_Y1, _C_Z0, _C_Z1 = range(7, 11)
 
 
 def bending_torsion_weights(EIy: float, EIz: float, GJ: float):
@@ -112,7 +121,7 @@ class Beam3D(ElementFamily):
     """Fully parameterised 24-DOF spatial ANCF beams, batched.
 
     ``Beam3D(X0, L, material, section, *, quadrature=5, formulation="split",
-    poisson="decoupled", shear_interpolation="linear")``
+    poisson="decoupled", shear_interpolation="linear", section_strain="nodal")``
 
     .. math::
 
@@ -136,6 +145,9 @@ class Beam3D(ElementFamily):
     shear_interpolation : {"linear", "hermite"}, optional
         Default ``"linear"`` for the split formulation; the continuum formulation needs
         ``"hermite"`` (with ``"linear"`` its transverse nodal positions carry no energy).
+    section_strain : {"nodal", "interpolated"}
+        Cross-section strains from the nodal directors, linearly interpolated (default), or
+        from the interpolated directors (locks under large rotation per element).
     """
 
     dim = 3
@@ -144,7 +156,8 @@ class Beam3D(ElementFamily):
 
     def __init__(self, X0, L, material: Material, section: Section, *,
                  quadrature: int = DEFAULT_QUADRATURE, formulation: str = "split",
-                 poisson: str = "decoupled", shear_interpolation: str | None = None):
+                 poisson: str = "decoupled", shear_interpolation: str | None = None,
+                 section_strain: str = "nodal"):
         self.material = _check_material(material)
         if not isinstance(section, Section):
             raise InputError(f"section must be an ancflex.elements.cable.Section, got "
@@ -159,11 +172,13 @@ class Beam3D(ElementFamily):
         for name, val, allowed in (("formulation", formulation, ("split", "continuum")),
                                    ("poisson", poisson, ("decoupled", "coupled")),
                                    ("shear_interpolation", shear_interpolation,
-                                    ("linear", "hermite"))):
+                                    ("linear", "hermite")),
+                                   ("section_strain", section_strain, ("nodal", "interpolated"))):
             if val not in allowed:
                 raise InputError(f"{name} must be one of {allowed}, got {val!r}")
         self.formulation, self.poisson = formulation, poisson
         self.shear_interpolation = shear_interpolation
+        self.section_strain = section_strain
 
         E, G, nu = self.material.E, self.material.G, self.material.nu
         self.shear_factor = section.shear_factor(nu)
@@ -216,8 +231,13 @@ class Beam3D(ElementFamily):
         ks = self.shear_factor
         sh = _C_SH if self.shear_interpolation == "linear" else _C_AX
         # Voigt order: xx, yy, zz, yz, xz, xy (engineering shear)
-        terms = [[(0.5, _C_AX, _C_AX)], [(0.5, _C_Y, _C_Y)], [(0.5, _C_Z, _C_Z)],
-                 [(1.0, _C_Y, _C_Z)], [(1.0, sh, _C_Z)], [(1.0, sh, _C_Y)]]
+        if self.section_strain == "nodal":
+            section = [[(0.5, _C_Y0, _C_Y0), (0.5, _C_Y1, _C_Y1)],
+                       [(0.5, _C_Z0, _C_Z0), (0.5, _C_Z1, _C_Z1)],
+                       [(1.0, _C_Y0, _C_Z0), (1.0, _C_Y1, _C_Z1)]]
+        else:
+            section = [[(0.5, _C_Y, _C_Y)], [(0.5, _C_Z, _C_Z)], [(1.0, _C_Y, _C_Z)]]
+        terms = [[(0.5, _C_AX, _C_AX)], *section, [(1.0, sh, _C_Z)], [(1.0, sh, _C_Y)]]
         if self.poisson == "decoupled":
             Dn = E * np.eye(3)
         else:
@@ -269,12 +289,17 @@ class Beam3D(ElementFamily):
             ys, zs, ws = _section_rule(self.section)
         nsec = ys.size
         nel = self.nel
-        B = np.zeros((nel, ng, nsec, 7, 8))
+        B = np.zeros((nel, ng, nsec, 11, 8))
         B[..., _C_AX, _HERM] = Hx[:, :, None, :]
         B[..., _C_AX, _RY] = ys[None, None, :, None] * Nx[:, None, None, :]
         B[..., _C_AX, _RZ] = zs[None, None, :, None] * Nx[:, None, None, :]
         B[..., _C_Y, _RY] = N[None, :, None, :]
         B[..., _C_Z, _RZ] = N[None, :, None, :]
+        sN = np.sqrt(N)                                        # Gauss points are interior
+        B[..., _C_Y0, _RY[0]] = sN[None, :, None, 0]
+        B[..., _C_Y1, _RY[1]] = sN[None, :, None, 1]
+        B[..., _C_Z0, _RZ[0]] = sN[None, :, None, 0]
+        B[..., _C_Z1, _RZ[1]] = sN[None, :, None, 1]
         B[..., _C_SH, _RX] = N[None, :, None, :]
         B[..., _C_SH, _RY] = B[..., _C_AX, _RY]
         B[..., _C_SH, _RZ] = B[..., _C_AX, _RZ]

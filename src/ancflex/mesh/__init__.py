@@ -3,3 +3,6 @@ from .base import ElementBlock, Mesh
 from .plate import rectangular_plate
 
 __all__ = ["ElementBlock", "Mesh", "rectangular_plate"]
+from .lines import bathe_bolourchi_arc, circular_arc, curved_line, net, straight_line
+
+__all__ += ["bathe_bolourchi_arc", "circular_arc", "curved_line", "net", "straight_line"]
