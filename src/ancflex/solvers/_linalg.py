@@ -12,6 +12,8 @@ from ..errors import SingularSystemError
 
 #: below this many unknowns a dense LU is faster than SuperLU
 DENSE_LIMIT = 400
+#: below this reciprocal condition number a dense matrix counts as singular
+RCOND_SINGULAR = 1e-17
 
 
 def is_sparse(A) -> bool:
@@ -40,8 +42,13 @@ class Factorized:
                 if not is_sparse(A) or n <= DENSE_LIMIT:
                     Ad = A.toarray() if is_sparse(A) else np.asarray(A)
                     self._lu = sla.lu_factor(Ad, check_finite=True)
-                    if np.any(np.abs(np.diag(self._lu[0])) <= 1e-14 * max(1.0, np.abs(Ad).max())):
-                        raise sla.LinAlgError("exactly singular")
+                    # reciprocal condition number from the LU factors (LAPACK gecon): a pivot
+                    # test against max|A| misfires on well-posed saddle systems whose rows
+                    # mix units (stiff plates with constraint rows)
+                    anorm = np.abs(Ad).sum(axis=0).max()
+                    rcond, info = sla.lapack.dgecon(self._lu[0], anorm, norm="1")
+                    if info != 0 or not rcond > RCOND_SINGULAR:
+                        raise sla.LinAlgError(f"reciprocal condition number {rcond:.1e}")
                     self._solve = lambda b: sla.lu_solve(self._lu, b)
                 else:
                     lu = spla.splu(sp.csc_array(A))
