@@ -141,3 +141,29 @@ def time_series(path, t, series, *, ylabel, title=None, logy=False) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def snapshot_grid(path, panels, times, *, title=None, view=(20, -60)) -> Path:
+    """A grid of 3D views: one row per entry of ``panels`` = [(label, model, q_list)], one
+    column per time; every view has the same axes, so rows compare directly."""
+    plt = _mpl()
+    nr, nc = len(panels), len(times)
+    fig = plt.figure(figsize=(2.7 * nc, 2.9 * nr + 0.6))
+    allpts = np.concatenate([_all_points(m, qs) for _, m, qs in panels])
+    for r, (label, model, qs) in enumerate(panels):
+        for c, (q, t) in enumerate(zip(qs, times)):
+            ax = fig.add_subplot(nr, nc, r * nc + c + 1, projection="3d")
+            draw(ax, model, q, color=f"C{r}", alpha=0.9)
+            set_equal(ax, allpts)
+            ax.view_init(*view)
+            ax.tick_params(labelsize=6)
+            for lab in (ax.xaxis.label, ax.yaxis.label, ax.zaxis.label):
+                lab.set_fontsize(7)
+            ax.set_title(f"{label}\nt = {t:.2f} s" if c == 0 else f"t = {t:.2f} s", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,212 @@
+"""The seed's first example (its Fig. 2): a pinned, extremely soft plate falling under gravity.
+
+Full ANCF model (2 x 2 bicubic plates, 108 coordinates) against the seed's Craig-Bampton model
+(boundary: the pinned corner and the opposite corner, 3 fixed-interface modes per direction:
+2 x 12 + 3 x 3 = 33 coordinates).  Beside the reduction error the run measures three
+differences that belong to the problem, not to the method, so a reader can tell them apart:
+
+* sensitivity: a second full run from an initial state perturbed by ``perturbation`` [m];
+* discretisation: the full model on a finer mesh (``fine_mesh``);
+* quadrature: the full model with a 5 x 5 instead of the exact 7 x 7 membrane Gauss rule.
+
+Every parameter the seed leaves open is a field of :class:`FallingPlate` with its default
+documented there.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import Material, Model, rectangular_plate
+from ..integrate import simulate
+from ..io import plots
+from ..reduction import reduce
+
+
+@dataclass
+class FallingPlate:
+    """Parameters (seed values where it gives them; ours are marked *assumed*).
+
+    Attributes
+    ----------
+    size : float
+        Side of the square plate [m] (seed: 0.3).
+    thickness : float
+        [m] (seed: 0.01).
+    rho : float
+        Density [kg/m^3] (seed: 7.81e3).
+    E : float
+        Young's modulus [Pa] (seed: 0.1 MPa).
+    nu : float
+        Poisson's ratio (*assumed* 0.3; the seed gives none).
+    g : float
+        Gravity [m/s^2] along -Z (seed: 9.81).
+    mesh : int
+        Elements per side of the full model (seed: 2, i.e. 108 coordinates).
+    modes : int
+        Fixed-interface modes per direction (seed: 3).
+    quadrature : int
+        Membrane Gauss points per direction (7: exact, our default).
+    t_end : float
+        Simulated time [s] (*assumed* 1.0: the seed's figure shows the first second of the fall).
+    h : float
+        Time step [s] (*assumed* 1e-3; the corner trajectory changes by < 1e-3 of the plate
+        size when it is halved, see docs).
+    rho_inf : float
+        Generalized-alpha spectral radius (*assumed* 0.9: slight numerical damping of the
+        highest, unresolved membrane frequencies).
+    snapshot_times : list of float
+        Times of the snapshots in the figure.
+    perturbation : float
+        Size of the initial-state perturbation for the sensitivity run [m].
+    fine_mesh : int
+        Elements per side of the discretisation reference (0 to skip).
+    context : bool
+        Run the three context runs.
+    """
+
+    size: float = 0.3
+    thickness: float = 0.01
+    rho: float = 7.81e3
+    E: float = 0.1e6
+    nu: float = 0.3
+    g: float = 9.81
+    mesh: int = 2
+    modes: int = 3
+    quadrature: int = 7
+    t_end: float = 1.0
+    h: float = 1e-3
+    rho_inf: float = 0.9
+    snapshot_times: list = field(default_factory=lambda: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    perturbation: float = 1e-6
+    fine_mesh: int = 4
+    context: bool = True
+
+    def model(self, mesh: int | None = None, quadrature: int | None = None):
+        m = Model(3)
+        body = m.add_mesh(rectangular_plate(self.size, self.size, mesh or self.mesh, mesh or self.mesh),
+                          material=Material(E=self.E, rho=self.rho, nu=self.nu), name="plate",
+                          thickness=self.thickness, quadrature=quadrature or self.quadrature)
+        m.fix(body.node_set("corner_00"), ("r",), name="pin")
+        m.set_gravity([0.0, 0.0, -self.g])
+        return m, body
+
+
+def _corners(model, body, Q):
+    ids = body.node_set("corners")
+    return np.stack([model.node_positions(q, ids) for q in Q])        # (nt, 4, 3)
+
+
+def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = None,
+        progress: bool | None = None, log=print) -> dict:
+    """Run the example; write figures, results and ``summary.json`` to ``out``."""
+    cfg = config or FallingPlate()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary: dict = {"example": "falling-plate", "parameters": asdict(cfg), "runs": {}}
+
+    def save():
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+
+    def go(name, system, q0=None):
+        if q0 is not None:
+            system.set_initial_coordinates(q0)
+        t0 = time.perf_counter()
+        sol = simulate(system, (0.0, cfg.t_end), cfg.h, rho_inf=cfg.rho_inf, writer=out / f"{name}.h5",
+                       progress=progress, metadata={"run": name})
+        wall = time.perf_counter() - t0
+        summary["runs"][name] = {"ndof": int(system.ndof), "wall_time_s": wall,
+                                 "newton_iterations": int(sol.stats["n_newton"]),
+                                 "steps": int(sol.stats["n_steps"]),
+                                 "max_constraint_residual": float(np.nanmax(np.abs(sol.constraint_residual)))}
+        save()
+        log(f"  {name:<12} {system.ndof:5d} DOF  {wall:7.2f} s  {sol.stats['n_newton']} Newton iterations")
+        return sol
+
+    log(f"falling plate: {cfg.size} m square, E = {cfg.E:g} Pa, {cfg.mesh}x{cfg.mesh} mesh, "
+        f"t = 0..{cfg.t_end} s, h = {cfg.h}")
+    full, body = cfg.model()
+    s_full = go("full", full)
+    red = reduce(full, boundary=["corner_00", "corner_11"], modes=cfg.modes)
+    s_red = go("reduced", red)
+    t = s_full.t
+    C_full = _corners(full, body, s_full.q)
+    C_red = _corners(full, body, red.expand(s_red.q))
+    free = list(body.node_set("corners")).index(int(body.node_set("corner_11")[0]))
+    diffs = {"reduction (seed basis)": np.linalg.norm(C_red - C_full, axis=2).max(axis=1) / cfg.size}
+
+    if cfg.context:
+        m2, b2 = cfg.model()
+        q0 = m2.reference_coordinates().copy()
+        rng = np.random.default_rng(0)
+        free_dofs = np.setdiff1d(np.arange(m2.ndof), m2.constraint_set[0].dofs())
+        dq = rng.standard_normal(free_dofs.size)
+        q0[free_dofs] += cfg.perturbation * dq / np.abs(dq).max()
+        s_p = go("perturbed", m2, q0)
+        diffs[f"full vs full + {cfg.perturbation:g} m perturbation"] = (
+            np.linalg.norm(_corners(m2, b2, s_p.q) - C_full, axis=2).max(axis=1) / cfg.size)
+        m5, b5 = cfg.model(quadrature=5)
+        s_5 = go("gauss5", m5)
+        diffs["full, 5x5 vs 7x7 Gauss points"] = (
+            np.linalg.norm(_corners(m5, b5, s_5.q) - C_full, axis=2).max(axis=1) / cfg.size)
+        if cfg.fine_mesh:
+            mf, bf = cfg.model(mesh=cfg.fine_mesh)
+            s_f = go(f"mesh{cfg.fine_mesh}", mf)
+            diffs[f"full {cfg.mesh}x{cfg.mesh} vs {cfg.fine_mesh}x{cfg.fine_mesh} mesh"] = (
+                np.linalg.norm(_corners(mf, bf, s_f.q) - C_full, axis=2).max(axis=1) / cfg.size)
+
+    # ---- figures
+    idx = [int(np.argmin(np.abs(t - ts))) for ts in cfg.snapshot_times if ts <= cfg.t_end + 1e-12]
+    times = [float(t[i]) for i in idx]
+    figs = {}
+    figs["snapshots"] = str(plots.snapshot_grid(
+        out / "snapshots.png",
+        [(f"reduced ({red.ndof} DOF)", full, [red.expand(s_red.q[i]) for i in idx]),
+         (f"full ({full.ndof} DOF)", full, [s_full.q[i] for i in idx])],
+        times, title="falling plate (seed Fig. 2): pinned at the near corner, released horizontally"))
+    figs["corner_trajectories"] = str(_trajectories(out / "corner_trajectories.png", t, C_full[:, free],
+                                                    C_red[:, free], red.ndof, full.ndof))
+    figs["differences"] = str(plots.time_series(
+        out / "differences.png", t, [(k, np.maximum(v, 1e-16)) for k, v in diffs.items()],
+        ylabel="max corner distance / plate size", logy=True,
+        title="what differs: the reduction vs the problem's own sensitivities"))
+    step = max(1, int(round(0.02 / cfg.h)))
+    frames = list(range(0, len(t), step))
+    figs["animation"] = str(plots.animate(
+        out / "animation.gif",
+        [(f"reduced ({red.ndof} DOF)", full, [red.expand(s_red.q[i]) for i in frames]),
+         (f"full ({full.ndof} DOF)", full, [s_full.q[i] for i in frames])],
+        [float(t[i]) for i in frames], fps=20))
+    summary["figures"] = figs
+    windows = [T for T in (0.25, 0.5, 1.0) if T < cfg.t_end - 1e-12] + [cfg.t_end]
+    summary["difference_over_plate_size"] = {
+        k: {f"max_0_{T:g}s": float(v[t <= T + 1e-12].max()) for T in windows} for k, v in diffs.items()}
+    summary["speed"] = {"reduced_over_full_wall_time":
+                        summary["runs"]["reduced"]["wall_time_s"] / summary["runs"]["full"]["wall_time_s"]}
+    save()
+    log("max corner distance / plate size:")
+    for k, v in summary["difference_over_plate_size"].items():
+        log("  " + k + ": " + ", ".join(f"{kk[4:]}: {vv:.3g}" for kk, vv in v.items()))
+    log(f"wrote {out}/summary.json, snapshots.png, corner_trajectories.png, differences.png, animation.gif, *.h5")
+    return summary
+
+
+def _trajectories(path, t, cf, cr, nr, nf):
+    plt = plots._mpl()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for k, (ax, lab) in enumerate(zip(axes, "XYZ")):
+        ax.plot(t, cf[:, k], label=f"full ({nf} DOF)")
+        ax.plot(t, cr[:, k], "--", label=f"reduced ({nr} DOF)")
+        ax.set_ylabel(f"{lab} [m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    axes[0].set_title("free corner (opposite the pin)")
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
