@@ -37,9 +37,10 @@ def main() -> None:
 @click.argument("scenario", type=click.Path(dir_okay=False))
 def check(scenario: str) -> None:
     """Validate SCENARIO and print a summary of the model it builds."""
-    from .scenarios import build_model, load_scenario
+    from .scenarios import build_model, build_run, load_scenario
     sc = load_scenario(scenario)
-    model = build_model(sc)
+    # with a [dynamics] table, also build latches, drives, drag and their events
+    model = build_run(sc).model if sc.sections.get("dynamics") else build_model(sc)
     model.finalize()
     click.echo(f"{sc.name}: {len(sc.bodies)} bodies, {model.ndof} coordinates, "
                f"{model.n_constraints()} constraint equations, "
@@ -95,3 +96,67 @@ def static(scenario: str, out: str | None) -> None:
         res.save(d / "static.json")
         res.save(d / "static.h5")
         click.echo(f"wrote {d / 'static.json'} and {d / 'static.h5'}")
+
+
+@main.command()
+@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Output directory (default: ./<scenario name>_run): results.h5 and vtk/.")
+@click.option("--vtk-every", type=int, default=None,
+              help="Write every N-th step to DIR/vtk/step_XXXX.vtu (0: no VTK; default: about "
+                   "100 frames).")
+@click.option("--progress/--no-progress", default=None,
+              help="Progress bar (default: [dynamics] progress, when stderr is a terminal).")
+def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None) -> None:
+    """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
+    from .integrate import simulate
+    from .io.export import EveryNth, Tee, VTKWriter
+    from .io.results import ResultsWriter
+    from .scenarios import build_run, load_scenario
+    sc = load_scenario(scenario)
+    r = build_run(sc)
+    d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
+    d.mkdir(parents=True, exist_ok=True)
+    n_nominal = (r.t_span[1] - r.t_span[0]) / r.h
+    if vtk_every is None:
+        vtk_every = max(1, round(n_nominal / 100))
+    if vtk_every < 0:
+        raise click.BadParameter("must be >= 0", param_hint="--vtk-every")
+    if progress is None:
+        progress = r.progress and sys.stderr.isatty()
+    h5 = ResultsWriter(d / "results.h5")
+    writer = Tee(h5 if r.output == 1 else EveryNth(h5, r.output),
+                 VTKWriter(r.model, d / "vtk", every=vtk_every) if vtk_every else None)
+    click.echo(f"{sc.name}: {r.model.ndof} coordinates, {r.model.n_constraints()} constraint "
+               f"equations, t = {r.t_span[0]:g} .. {r.t_span[1]:g} s, h = {r.h:g} s "
+               f"(about {n_nominal:.0f} steps), rho_inf = {r.options['rho_inf']:g}")
+    try:
+        sol = simulate(r.model, r.t_span, r.h, events=r.events, writer=writer, progress=progress,
+                       throw=False, metadata={"scenario": str(scenario), "name": sc.name},
+                       **r.options)
+    finally:
+        h5.close()
+    st = sol.stats
+    M = r.model.mass()
+    kinetic = 0.5 * np.einsum("ij,ij->i", sol.v, (M @ sol.v.T).T)
+    scale = max(float(np.max(kinetic)), 1e-300)
+    click.echo(f"steps {st['n_steps']} (rejected {st['n_rejected']}, smallest step "
+               f"{st['min_step_used']:.3g} s), Newton iterations {st['n_newton']}, tangents "
+               f"{st['n_jac']}, factorisations {st['n_factorizations']}, wall time "
+               f"{st['wall_time']:.3g} s ({(sol.t[-1] - sol.t[0]) / st['wall_time']:.3g} x real time)")
+    if sol.energy is not None and len(sol.energy) > 1:
+        drift = float(np.max(np.abs(sol.energy - sol.energy[0])))
+        click.echo(f"energy drift max|E - E0| = {drift:.3e} J ({drift / scale:.2e} of the largest "
+                   f"kinetic energy {scale:.4g} J)")
+    click.echo(f"max constraint residual {st['max_constraint_residual']:.3e}, events "
+               f"{len(sol.events)}")
+    for ev in sol.events:
+        click.echo(f"  {ev.name}: t = {ev.t:.9g} s ({ev.kind}), constraints "
+                   f"{ev.n_constraints_before} -> {ev.n_constraints_after}")
+    click.echo(f"wrote {d / 'results.h5'} ({h5.n} steps)"
+               + (f" and {len(writer.writers[-1].files)} VTK files in {d / 'vtk'}" if vtk_every else ""))
+    if not sol.success:
+        click.echo(f"error: integration failed: {sol.message}", err=True)
+        click.echo(f"{d / 'results.h5'} keeps the steps done (up to t = {sol.t[-1]:.9g} s)",
+                   err=True)
+        sys.exit(1)

@@ -5,7 +5,13 @@ Each TOML table maps onto library objects, so anything the CLI does is a few lin
     sc = load_scenario("examples/square_cantilever_plate.toml")
     model = build_model(sc)
     modal_analysis(model, sc.modal["n_modes"])
+
+and for a time integration (:mod:`ancflex.scenarios.dynamics`)::
+
+    run = build_run(load_scenario("examples/falling_plate.toml"))
+    sol = simulate(run.model, run.t_span, run.h, events=run.events, **run.options)
 """
 from .loader import Scenario, build_model, load_scenario
+from .dynamics import Run, build_run   # registers [dynamics], [damping], [[latches]], ...
 
-__all__ = ["Scenario", "build_model", "load_scenario"]
+__all__ = ["Run", "Scenario", "build_model", "build_run", "load_scenario"]

@@ -33,6 +33,9 @@ from .schema import Table, all_positive, at_least, positive
 
 #: section name -> parser(Table) -> dict ; extend to add sections
 SECTIONS: dict[str, Callable[[Table], dict]] = {}
+#: name -> parser(list[Table]) -> list ; top-level arrays of tables (``[[name]]``), e.g. the
+#: ``[[latches]]`` of :mod:`ancflex.scenarios.dynamics`; absent arrays give an empty list
+ARRAY_SECTIONS: dict[str, Callable[[list[Table]], list]] = {}
 #: body type -> builder(Table, model dim) -> (Mesh, family params dict)
 BODY_TYPES: dict[str, Callable[[Table, int], tuple[Any, dict]]] = {}
 
@@ -62,6 +65,14 @@ def section(name: str):
     """Decorator registering a parser for a top-level table."""
     def deco(fn):
         SECTIONS[name] = fn
+        return fn
+    return deco
+
+
+def array_section(name: str):
+    """Decorator registering a parser for a top-level array of tables ``[[name]]``."""
+    def deco(fn):
+        ARRAY_SECTIONS[name] = fn
         return fn
     return deco
 
@@ -191,6 +202,8 @@ def parse_scenario(data: dict) -> Scenario:
             st.finish()
         else:
             sections[sname] = parser(Table({}, sname))
+    for sname, parser in ARRAY_SECTIONS.items():
+        sections[sname] = parser(root.array_of_tables(sname))
     root.finish()
     return Scenario(None, name, desc, dim, mats, bodies, constraints, loads, sections)
 
