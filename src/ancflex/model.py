@@ -34,6 +34,9 @@ from .loads import GradientMoment, Load, PressureLoad
 from .materials import Material
 from .mesh.base import Mesh
 
+#: up to this many coordinates the tangent is returned as a dense array
+DENSE_TANGENT_LIMIT = 300
+
 #: family name -> (module, class); each class is built as ``cls.from_block(X0, size, material, **params)``
 FAMILIES = {
     "plate": ("ancflex.elements.plate", "Plate"),
@@ -60,6 +63,7 @@ class ElementGroup:
     # filled by Model.finalize: positions of each (e, a, b) block in the global block pattern
     block_map: np.ndarray | None = None
     csr_map: np.ndarray | None = None
+    dense_map: np.ndarray | None = None
 
 
 @dataclass
@@ -118,6 +122,9 @@ class Model:
         self.gravity = np.zeros(dim)
         self.rayleigh = (0.0, 0.0)      # D = alpha M + beta K_c
         self.extra_forces: list = []    # objects with force(t,q,v) and jacobians(t,q,v) (drag etc.)
+        #: tangent as a dense array (small models: avoids sparse overhead per Newton iteration);
+        #: None: dense up to DENSE_TANGENT_LIMIT coordinates
+        self.dense_tangent: bool | None = None
         self._v0: np.ndarray | None = None
         self._q0_override: np.ndarray | None = None
         self._final = False
@@ -428,6 +435,13 @@ class Model:
         for g in self.groups:
             g.csr_map = (slot_of_block_entry.reshape(nnzb, d * d)[g.block_map]).ravel()
         self._Kc_csr_data = self._Kc_blocks.reshape(-1)[csr.data.astype(np.int64) - 1]
+        self._dense = (self.ndof <= DENSE_TANGENT_LIMIT) if self.dense_tangent is None else self.dense_tangent
+        if self._dense:
+            rows = np.repeat(np.arange(self.ndof), np.diff(self._csr_indptr))
+            flat = rows * self.ndof + self._csr_indices            # CSR slot -> dense flat index
+            for g in self.groups:
+                g.dense_map = flat[g.csr_map]
+            self._Kc_dense = self._Kc.toarray()
         self._gravity_force = np.outer(mvec, self.gravity).ravel()
         self._final = True
 
@@ -497,18 +511,23 @@ class Model:
         self.finalize()
         return self._Kc @ (q - self.q_ref) + self.nonlinear_force(q)
 
-    def internal_force_and_tangent(self, q: np.ndarray) -> tuple[np.ndarray, sp.csr_array]:
-        """``K_c (q - q0) + Q_nl(q)`` and its tangent ``K_c + K_t(q)`` (CSR)."""
+    def internal_force_and_tangent(self, q: np.ndarray, dense: bool = False):
+        """``K_c (q - q0) + Q_nl(q)`` and its tangent ``K_c + K_t(q)``: CSR, or a dense array
+        when ``dense`` (and the model is small enough to have the dense map)."""
         self.finalize()
+        dense = dense and self._dense
         d = self.dim
         Q = np.zeros((self.nscalar, d))
-        data = self._Kc_csr_data.copy()
+        data = self._Kc_dense.ravel().copy() if dense else self._Kc_csr_data.copy()
         for g in self.groups:
             Qe, Ke = g.family.nonlinear_force_and_tangent_blocks(self._element_coords(g, q))
             for i in range(d):
                 Q[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
-            data += np.bincount(g.csr_map, Ke.ravel(), minlength=data.size)
-        K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
+            data += np.bincount(g.dense_map if dense else g.csr_map, Ke.ravel(), minlength=data.size)
+        if dense:
+            K = data.reshape(self.ndof, self.ndof)
+        else:
+            K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
         return self._Kc @ (q - self.q_ref) + Q.ravel(), K
 
     def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
@@ -546,10 +565,11 @@ class Model:
         return f
 
     def force_jacobians(self, t: float, q: np.ndarray, v: np.ndarray):
-        _, K = self.internal_force_and_tangent(q)
+        """``(-df/dq, -df/dv)``; dense arrays for small models (see :attr:`dense_tangent`)."""
+        _, K = self.internal_force_and_tangent(q, dense=True)
         Kq, Kv = self.external_jacobians(t, q, v)
         if Kq is not None:
-            K = sp.csr_array(K - Kq)
+            K = K - Kq
         D = self.damping_matrix()
         if Kv is not None:
             D = sp.csr_array(-Kv) if D is None else sp.csr_array(D - Kv)
