@@ -533,6 +533,19 @@ class ReducedModel:
             return None
         return a * self._M + b * self._Kc
 
+    def precompute_tensors(self, **options) -> None:
+        """Replace :attr:`nonlinear` by exact precomputed reduced tensors.
+
+        The Green-Lagrange energy is quartic in ``q = T e``, so ``T^T Q_nl(T e)`` is a cubic
+        polynomial in ``e``; :class:`~ancflex.reduction.tensors.ReducedTensorForce` stores it
+        (options ``method="auto"|"quartic"|"gauss"``, ``max_bytes``, ``check``, ``check_rtol``)
+        and evaluates force and tangent at a cost independent of the mesh.  Families without a
+        tensor form fall back to the full evaluation per group.  Undo with
+        ``red.nonlinear = FullOrderNonlinearForce(red)``.
+        """
+        from .tensors import ReducedTensorForce
+        self.nonlinear = ReducedTensorForce(self, **options)
+
     def nonlinear_force(self, e: np.ndarray) -> np.ndarray:
         return self.nonlinear.force(e, self.expand(e))
 
