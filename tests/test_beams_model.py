@@ -330,3 +330,97 @@ def test_curved_line_builder_follows_the_curve():
     assert np.allclose(arc.positions()[-1], [100 * math.sin(math.pi / 4),
                                              100 * (1 - math.cos(math.pi / 4)), 0.0])
     assert np.allclose(arc.blocks[0].size, 100 * math.pi / 4 / 8)
+
+
+# ------------------------------------------------------------------------------ scenarios
+EXAMPLES = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples"
+
+CABLE = """
+[model]
+dim = 2
+[materials.soft]
+E = 1.0e7
+rho = 1000.0
+[[bodies]]
+name = "c"
+type = "cable"
+material = "soft"
+length = 1.0
+elements = 4
+section = { shape = "rectangle", b = 0.01, h = 0.01 }
+[[constraints]]
+type = "clamp"
+body = "c"
+nodes = "start"
+"""
+
+
+@pytest.mark.parametrize("edit,key,msg", [
+    (("elements = 4", "elements = 0"), "bodies[0].elements", ">= 1"),
+    (("elements = 4", "elements = 4\nelemnts = 3"), "bodies[0].elemnts", "unknown key"),
+    (('shape = "rectangle"', 'shape = "oval"'), "bodies[0].section.shape", "one of"),
+    (("b = 0.01, h", "d = 0.01, h"), "bodies[0].section.b", "is required"),
+    (("b = 0.01, h = 0.01", "b = 0.01, h = 0.01, d = 0.01"), "bodies[0].section.d", "unknown key"),
+    (("length = 1.0", "length = 1.0\narea = 1e-4"), "bodies[0].section", "not both"),
+    (('section = { shape = "rectangle", b = 0.01, h = 0.01 }', "area = 1e-4"),
+     "bodies[0].inertia", "is required"),
+    (('section = { shape = "rectangle", b = 0.01, h = 0.01 }', ""), "bodies[0].section", "is required"),
+    (('type = "cable"', 'type = "beam3d"'), "bodies[0].type", "3D model"),
+    (("length = 1.0", "length = 1.0\ndirection = [0.0, 0.0]"), "bodies[0].direction", "non-zero"),
+])
+def test_line_body_keys_are_strict(tmp_path, edit, key, msg):
+    from ancflex.errors import ScenarioError
+    from ancflex.scenarios import build_model, load_scenario
+    p = tmp_path / "s.toml"
+    p.write_text(CABLE.replace(*edit))
+    with pytest.raises(ScenarioError) as err:
+        build_model(load_scenario(p))
+    assert err.value.key.startswith(key), err.value.key
+    assert msg in str(err.value)
+
+
+def test_spatial_cable_section_must_be_isotropic(tmp_path):
+    from ancflex.errors import ScenarioError
+    from ancflex.scenarios import load_scenario
+    p = tmp_path / "s.toml"
+    p.write_text(CABLE.replace("dim = 2", "dim = 3").replace("h = 0.01", "h = 0.02"))
+    with pytest.raises(ScenarioError, match="one bending stiffness"):
+        load_scenario(p)
+
+
+def test_example_cable_cantilever_matches_the_elastica():
+    from ancflex.scenarios import build_model, load_scenario
+    sc = load_scenario(EXAMPLES / "cable_cantilever.toml")
+    m = build_model(sc)
+    res = solve_static(m, n_steps=sc.static["n_steps"], tol=sc.static["tol"])
+    tip = m.node_positions(res.q_final, m.bodies["cable"].node_set("end"))[0]
+    xe, ye = elastica_tip(5.0)
+    assert math.hypot(tip[0] - xe, tip[1] - ye) < 1e-3 * math.hypot(xe - 1.0, ye)
+
+
+def test_example_beam_rollup_and_net_run_through_the_cli():
+    from click.testing import CliRunner
+
+    from ancflex.cli import main
+    res = CliRunner().invoke(main, ["static", str(EXAMPLES / "beam3d_rollup.toml")])
+    assert res.exit_code == 0, res.output
+    disp = float(res.output.split("largest displacement ")[1].split()[0])
+    assert abs(disp - 1.0) < 0.01          # the tip came back to the root
+    res = CliRunner().invoke(main, ["check", str(EXAMPLES / "net.toml")])
+    assert res.exit_code == 0, res.output
+    assert "225 coordinates" in res.output and "40 elements" in res.output
+
+
+def test_net_with_subdivided_cells_needs_its_unused_gradients_fixed(tmp_path):
+    """``elements_per_cell = 2``: fixing ``unused_r_x/unused_r_y`` makes the model regular;
+    the net, pinned along its boundary, then sags under a centre load."""
+    from ancflex.scenarios import build_model, load_scenario
+    text = (EXAMPLES / "net.toml").read_text().replace("elements_per_cell = 1", "elements_per_cell = 2")
+    text = text.replace('nodes = "corners"', 'nodes = "boundary"')
+    text += "".join(f'\n[[constraints]]\ntype = "fix"\nbody = "net"\nnodes = "unused_{k}"\n'
+                    f'kinds = ["{k}"]\n' for k in ("r_x", "r_y"))
+    p = tmp_path / "net2.toml"
+    p.write_text(text)
+    m = build_model(load_scenario(p))
+    res = modal_analysis(m, 4)
+    assert res.omega[0] > 0.0                  # no zero-stiffness coordinate left
