@@ -1,0 +1,171 @@
+"""Cost per time step of the falling plate (METHOD.md 6.1) and where the time goes.
+
+* the seed's 2 x 2 plate (108 coordinates) over the full second: faster than real time?
+* a mesh series n x n, n = 2, 4, 8, 16, 32 (108 ... 13068 coordinates): cost per step on the
+  sparse path (SuperLU) and per element;
+* BLAS threads (threadpoolctl): 1 thread against the library default;
+* full against modified Newton;
+* a breakdown of one run: element kernels (``Q_nl``, ``K_t``), tangent assembly, the
+  iteration matrix (``M + s K`` plus the saddle block), the LU factorisation, the solves,
+  and the rest (Python bookkeeping of the integrator).
+
+Run::
+
+    .venv/bin/python benchmarks/bench_dynamics.py            # everything (~2 min)
+    .venv/bin/python benchmarks/bench_dynamics.py --quick    # n = 2, 4, 8, 16 only
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+from collections import defaultdict
+
+import numpy as np
+from threadpoolctl import threadpool_info
+
+from ancflex import Material, Model, rectangular_plate
+from ancflex.integrate import generalized_alpha as ga_mod
+from ancflex.integrate import newton as nw_mod
+from ancflex.integrate import simulate
+
+G = 9.81
+
+
+def falling_plate(n: int) -> Model:
+    m = Model(3)
+    body = m.add_mesh(rectangular_plate(0.3, 0.3, n, n), material=Material(1.0e5, 7810.0, 0.3),
+                      thickness=0.01, name="plate")
+    m.fix(body.node_set("corner_00"), ("r",))
+    m.set_gravity([0.0, 0.0, -G])
+    m.finalize()
+    return m
+
+
+def per_step(n: int, steps: int, h: float = 1e-3, **kw) -> tuple[float, dict]:
+    m = falling_plate(n)
+    t0 = time.perf_counter()
+    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False, **kw)
+    wall = time.perf_counter() - t0
+    return wall / sol.stats["n_steps"], dict(sol.stats, ndof=m.ndof, wall=wall)
+
+
+class Timers:
+    """Wrap functions by name and accumulate their wall time (exclusive of nothing: nested
+    timers are reported separately and may overlap)."""
+
+    def __init__(self):
+        self.t = defaultdict(float)
+        self.n = defaultdict(int)
+        self._undo = []
+
+    def wrap(self, owner, attr, label):
+        fn = getattr(owner, attr)
+
+        @functools.wraps(fn)
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.t[label] += time.perf_counter() - t0
+                self.n[label] += 1
+
+        setattr(owner, attr, timed)
+        self._undo.append((owner, attr, fn))
+
+    def restore(self):
+        for owner, attr, fn in reversed(self._undo):
+            setattr(owner, attr, fn)
+
+
+def breakdown(n: int, steps: int, h: float = 1e-3) -> None:
+    m = falling_plate(n)
+    tm = Timers()
+    fam = type(m.groups[0].family)
+    tm.wrap(fam, "nonlinear_force_and_tangent_blocks", "element kernels: Q_nl + K_t")
+    tm.wrap(fam, "nonlinear_force", "element kernels: Q_nl only")
+    tm.wrap(m, "internal_force_and_tangent", "kernels + tangent assembly")
+    tm.wrap(m, "force", "force f(t, q, v) (incl. kernels)")
+    tm.wrap(ga_mod, "saddle_matrix", "iteration matrix: saddle block")
+    tm.wrap(nw_mod.LinearSolver, "__init__", "LU factorisation")
+    tm.wrap(nw_mod.LinearSolver, "solve", "LU solves")
+    tm.wrap(ga_mod.GeneralizedAlpha, "_build", "_build (tangents + matrix + LU)")
+    t0 = time.perf_counter()
+    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False)
+    wall = time.perf_counter() - t0
+    tm.restore()
+    st = sol.stats
+    print(f"\nbreakdown, {n} x {n} plate ({m.ndof} coordinates), {st['n_steps']} steps, "
+          f"{st['n_newton']} Newton iterations, {st['n_factorizations']} factorisations, "
+          f"wall {wall:.3f} s = {1e3 * wall / st['n_steps']:.3f} ms/step")
+    for label in tm.t:
+        print(f"  {label:38s} {tm.t[label]:8.3f} s  {100 * tm.t[label] / wall:5.1f} %  "
+              f"({tm.n[label]} calls, {1e6 * tm.t[label] / max(tm.n[label], 1):8.1f} us each)")
+    kern = tm.t["element kernels: Q_nl + K_t"] + tm.t["element kernels: Q_nl only"]
+    assem = tm.t["kernels + tangent assembly"] - tm.t["element kernels: Q_nl + K_t"]
+    lu = tm.t["LU factorisation"] + tm.t["LU solves"]
+    rest = wall - kern - assem - lu - tm.t["iteration matrix: saddle block"]
+    print(f"  => kernels {100 * kern / wall:.0f} %, tangent assembly {100 * assem / wall:.0f} %, "
+          f"LU {100 * lu / wall:.0f} %, saddle matrix {100 * tm.t['iteration matrix: saddle block'] / wall:.0f} %,"
+          f" rest (sparse-matrix sums, residuals, bookkeeping) {100 * rest / wall:.0f} %")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
+    print(f"BLAS pools: {blas}")
+
+    # 1. the seed's plate over the full second
+    t0 = time.perf_counter()
+    m = falling_plate(2)
+    sol = simulate(m, (0.0, 1.0), 1e-3, rho_inf=1.0, progress=False)
+    wall = time.perf_counter() - t0
+    st = sol.stats
+    print(f"\n2 x 2 plate (108 coordinates), 1 s with h = 1e-3: wall {wall:.2f} s "
+          f"({st['n_steps']} steps, {st['n_newton']} Newton iterations, "
+          f"{1e3 * wall / st['n_steps']:.2f} ms/step) -> "
+          f"{'FASTER' if wall < 1.0 else 'SLOWER'} than real time ({1.0 / wall:.2f} x)")
+    for newton in ("modified",):
+        t0 = time.perf_counter()
+        s2 = simulate(falling_plate(2), (0.0, 1.0), 1e-3, rho_inf=1.0, progress=False, newton=newton)
+        w2 = time.perf_counter() - t0
+        print(f"  {newton} Newton: wall {w2:.2f} s ({s2.stats['n_newton']} iterations, "
+              f"{s2.stats['n_factorizations']} factorisations)")
+
+    # 2. BLAS threads on the dense (108) and sparse (3468) paths
+    print("\nBLAS threads (ms/step):")
+    for n, steps in ((2, 200), (16, 10)):
+        one, _ = per_step(n, steps, blas_threads=1)
+        allt, info = per_step(n, steps, blas_threads=None)
+        print(f"  {n:2d} x {n:<2d} ({info['ndof']:5d} coordinates): 1 thread {1e3 * one:8.2f}, "
+              f"default threads {1e3 * allt:8.2f}  (ratio {allt / one:.2f})")
+
+    # 3. the mesh series on the sparse path
+    print("\nmesh series, sparse path (SuperLU), h = 1e-3, full Newton:")
+    print(f"{'mesh':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'Newton/step':>11} "
+          f"{'ms/step':>9} {'us/element/step':>15} {'ratio to previous':>17}")
+    prev = None
+    series = (2, 4, 8, 16) if args.quick else (2, 4, 8, 16, 32)
+    out = {}
+    for n in series:
+        steps = {2: 200, 4: 100, 8: 40, 16: 10, 32: 5}[n]
+        t, info = per_step(n, steps, linear_solver="sparse")
+        out[n] = t
+        nel = n * n
+        ratio = f"{t / prev:.2f}" if prev else ""
+        print(f"{n:>3} x {n:<3} {info['ndof']:6d} {nel:8d} {info['n_steps']:5d} "
+              f"{info['n_newton'] / info['n_steps']:11.2f} {1e3 * t:9.2f} {1e6 * t / nel:15.1f} "
+              f"{ratio:>17}")
+        prev = t
+    print(f"  cost ratio 16x16 / 2x2 per step: {out[16] / out[2]:.1f} (elements x 64)")
+
+    # 4. where the time goes
+    breakdown(2, 200)
+    breakdown(16, 10)
+
+
+if __name__ == "__main__":
+    main()
