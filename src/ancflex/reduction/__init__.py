@@ -7,7 +7,8 @@ as :class:`ancflex.model.Model`, so the static, modal and dynamic solvers run it
 from .craig_bampton import (ComponentBasis, FullOrderNonlinearForce, ProjectionWarning,
                             ReducedModel, reduce)
 from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape, TangentModes
+from .tensors import ReducedTensorForce, TensorMemoryError
 
 __all__ = ["reduce", "ReducedModel", "ComponentBasis", "FullOrderNonlinearForce",
            "ProjectionWarning", "Enrichment", "LoadRitz", "ModalDerivatives", "POD",
-           "ReferenceShape", "TangentModes"]
+           "ReferenceShape", "TangentModes", "ReducedTensorForce", "TensorMemoryError"]

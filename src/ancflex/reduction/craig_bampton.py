@@ -604,9 +604,16 @@ class ReducedModel:
 
     def constraint_jacobian(self, t: float, e: np.ndarray) -> sp.csr_array:
         """``C_q T``: on boundary coordinates a coordinate constraint stays a selection row."""
+        # linear constraints: C_q is constant per active set, so is C_q T (cache it)
+        key = tuple(id(c) for c in self.model.active_constraints())
+        cached = getattr(self, "_cqT_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         Cq = sp.csr_array(self.model.constraint_jacobian(t, self.expand(e)))
         J = sp.csr_array(Cq @ self.T)
         J.eliminate_zeros()
+        if self.linear_constraints:
+            self._cqT_cache = (key, J)
         return J
 
     def constraint_time_derivative(self, t: float, e: np.ndarray) -> np.ndarray:
@@ -615,9 +622,24 @@ class ReducedModel:
     def constraint_second_time_derivative(self, t: float, e: np.ndarray) -> np.ndarray:
         return self.model.constraint_second_time_derivative(t, self.expand(e))
 
-    def energy(self, e: np.ndarray, de: np.ndarray) -> dict[str, float]:
-        """Energies of the full model at ``(T e, T de)``."""
-        return self.model.energy(self.expand(e), self.expand(de))
+    def energy(self, e: np.ndarray, de: np.ndarray) -> float:
+        """Total energy of the full model at ``(T e, T de)``.
+
+        With precomputed tensors (and only gravity and dead loads), evaluated in reduced
+        coordinates without touching the mesh: ``1/2 de^T M de + 1/2 d^T K_c d + U_nl(e) -
+        (T^T F)·d`` with ``d = e - e_ref`` (exact: ``q_ref = T e_ref`` is in the span).
+        """
+        m = self.model
+        fast = (hasattr(self.nonlinear, "energy") and not m.extra_forces
+                and all(type(ld).__name__ == "Load" for ld in m.loads))
+        if not fast:
+            return self.model.energy(self.expand(e), self.expand(de))
+        if not hasattr(self, "_dead_load"):
+            F = m._gravity_force + sum((ld.F for ld in m.loads), np.zeros(m.ndof))
+            self._dead_load = self.project_vector(F)
+        d = e - self.e_ref
+        return float(0.5 * de @ (self._M @ de) + 0.5 * d @ (self._Kc @ d)
+                     + self.nonlinear.energy(e) - self._dead_load @ d)
 
     def node_positions(self, e: np.ndarray, nodes=None) -> np.ndarray:
         return self.model.node_positions(self.expand(e), nodes)
