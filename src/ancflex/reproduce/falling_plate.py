@@ -67,6 +67,9 @@ class FallingPlate:
         Elements per side of the discretisation reference (0 to skip).
     context : bool
         Run the three context runs.
+    tensors : bool
+        Evaluate the reduced Green-Lagrange force from precomputed exact reduced tensors
+        (default; same result to round-off, faster), or in full coordinates and project.
     """
 
     size: float = 0.3
@@ -85,6 +88,7 @@ class FallingPlate:
     perturbation: float = 1e-6
     fine_mesh: int = 4
     context: bool = True
+    tensors: bool = True
 
     def model(self, mesh: int | None = None, quadrature: int | None = None):
         m = Model(3)
@@ -132,6 +136,8 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
     full, body = cfg.model()
     s_full = go("full", full)
     red = reduce(full, boundary=["corner_00", "corner_11"], modes=cfg.modes)
+    if cfg.tensors:
+        red.precompute_tensors()
     s_red = go("reduced", red)
     t = s_full.t
     C_full = _corners(full, body, s_full.q)
