@@ -224,3 +224,27 @@ def test_run_without_dynamics_table_is_an_error(tmp_path):
     base = TINY[: TINY.index("[dynamics]")]
     res = CliRunner().invoke(main, ["run", str(write(tmp_path, base)), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "no [dynamics] table" in res.output
+
+
+def test_buffered_writer_writes_the_same_file_as_the_plain_one(tmp_path):
+    """Ragged multipliers (a latch engages), events, 250 steps (several flushes)."""
+    from ancflex.io.export import BufferedResultsWriter
+    from ancflex.io.results import ResultsWriter
+    run = build_run(load_scenario(write(tmp_path, FREE.replace("h = 1e-2", "h = 1.2e-3"))))
+    sols = []
+    for i, cls in enumerate((ResultsWriter, BufferedResultsWriter)):
+        w = cls(tmp_path / f"r{i}.h5")
+        try:
+            simulate(run.model, run.t_span, run.h, events=run.events, **run.options,
+                     writer=w, progress=False)
+        finally:
+            w.close()
+        for lt in run.latches.values():     # the same start for the second run
+            lt.active = False
+        sols.append(read_results(tmp_path / f"r{i}.h5"))
+    a, b = sols
+    assert len(a.t) == len(b.t) > 200 and len(a.events) == len(b.events) == 2
+    for name in ("t", "q", "v", "a", "n_active", "constraint_residual", "energy", "h"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.lam, b.lam)
+    assert a.stats == b.stats | {"wall_time": a.stats["wall_time"]}

@@ -110,8 +110,7 @@ def static(scenario: str, out: str | None) -> None:
 def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None) -> None:
     """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
     from .integrate import simulate
-    from .io.export import EveryNth, Tee, VTKWriter
-    from .io.results import ResultsWriter
+    from .io.export import BufferedResultsWriter, EveryNth, Tee, VTKWriter
     from .scenarios import build_run, load_scenario
     sc = load_scenario(scenario)
     r = build_run(sc)
@@ -124,7 +123,7 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
         raise click.BadParameter("must be >= 0", param_hint="--vtk-every")
     if progress is None:
         progress = r.progress and sys.stderr.isatty()
-    h5 = ResultsWriter(d / "results.h5")
+    h5 = BufferedResultsWriter(d / "results.h5")
     writer = Tee(h5 if r.output == 1 else EveryNth(h5, r.output),
                  VTKWriter(r.model, d / "vtk", every=vtk_every) if vtk_every else None)
     click.echo(f"{sc.name}: {r.model.ndof} coordinates, {r.model.n_constraints()} constraint "

@@ -11,15 +11,20 @@ the files with their times, so ParaView plays the series on the true time axis.
 * :class:`VTKWriter` -- a writer for :func:`ancflex.integrate.simulate` that writes every
   ``every``-th step as it is taken (``DIR/step_XXXX.vtu``, ``XXXX`` the step number);
 * :class:`EveryNth`, :class:`Tee` -- writer adaptors: keep every n-th step of a results
-  writer (plus the last one and the steps at events), and fan one run out to several writers.
+  writer (plus the last one and the steps at events), and fan one run out to several writers;
+* :class:`BufferedResultsWriter` -- the HDF5 results writer writing blocks of rows at its
+  flushes instead of one row per step (what ``ancflex run`` uses).
 """
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
+
+from .results import ResultsWriter
 
 #: Sample points per element edge (plates: n x n, lines: n).
 DEFAULT_SAMPLES = 5
@@ -188,3 +193,72 @@ class Tee:
     def finish(self, **kw):
         for w in self.writers:
             w.finish(**kw)
+
+
+
+class BufferedResultsWriter(ResultsWriter):
+    """A :class:`~ancflex.io.results.ResultsWriter` (same file layout, same flush policy) that
+    keeps the rows between two flushes in memory and writes them as one block per dataset.
+
+    ``ResultsWriter.append`` resizes and writes 13 datasets per step, about 4.6 ms per step
+    (more than a 108-coordinate generalized-alpha step, 2-3 ms); here that cost is paid once
+    per flush (every ``flush_every`` = 100 steps, ``flush_interval`` = 2 s, at every event and
+    at the end).  What a killed process keeps is unchanged: the steps up to the last flush.
+    """
+
+    def begin(self, ndof: int, *, metadata: dict | None = None) -> None:
+        self._rows: list[tuple] = []
+        super().begin(ndof, metadata=metadata)
+
+    def append(self, t: float, q, v, a, lam, *, constraint_residual: float = np.nan,
+               velocity_constraint_residual: float = np.nan, energy: float = np.nan,
+               h: float = np.nan, n_newton: int = 0) -> None:
+        self._file()
+        self._rows.append((float(t), np.array(q, dtype=float).reshape(-1),
+                           np.array(v, dtype=float).reshape(-1), np.array(a, dtype=float).reshape(-1),
+                           np.array(lam, dtype=float).reshape(-1), constraint_residual,
+                           velocity_constraint_residual, energy, h, int(n_newton)))
+        self.n += 1
+        self._since_flush += 1
+        if (self._since_flush >= self.flush_every
+                or time.monotonic() - self._last_flush >= self.flush_interval):
+            self.flush()
+
+    def _write_rows(self) -> None:
+        rows = getattr(self, "_rows", None)
+        if not rows or self._f is None:
+            return
+        f = self._f
+        i0 = f["t"].shape[0]
+        k = len(rows)
+        i1 = i0 + k
+        cols = list(zip(*rows))
+        f["t"].resize((i1,))
+        f["t"][i0:i1] = cols[0]
+        for name, block in (("q", cols[1]), ("v", cols[2]), ("a", cols[3])):
+            f[name].resize((i1, self.ndof))
+            f[name][i0:i1] = np.stack(block)
+        lam = cols[4]
+        ds = f["lam"]
+        width = max([ds.shape[1]] + [x.size for x in lam])
+        ds.resize((i1, width))
+        if width:
+            L = np.full((k, width), np.nan)
+            for r, x in enumerate(lam):
+                L[r, : x.size] = x
+            ds[i0:i1] = L
+        for name, block in (("n_active", [x.size for x in lam]), ("n_newton", cols[9]),
+                            ("constraint_residual", cols[5]),
+                            ("velocity_constraint_residual", cols[6]), ("energy", cols[7]),
+                            ("h", cols[8])):
+            f[name].resize((i1,))
+            f[name][i0:i1] = np.asarray(block)
+        self._rows = []
+
+    def flush(self) -> None:
+        self._write_rows()
+        super().flush()
+
+    def close(self) -> None:
+        self._write_rows()
+        super().close()
