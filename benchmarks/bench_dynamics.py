@@ -42,12 +42,23 @@ def falling_plate(n: int) -> Model:
     return m
 
 
-def per_step(n: int, steps: int, h: float = 1e-3, **kw) -> tuple[float, dict]:
-    m = falling_plate(n)
-    t0 = time.perf_counter()
-    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False, **kw)
-    wall = time.perf_counter() - t0
-    return wall / sol.stats["n_steps"], dict(sol.stats, ndof=m.ndof, wall=wall)
+#: Timings are the best of this many runs (the machine may be shared).
+REPEAT = 3
+
+
+def per_step(n: int, steps: int, h: float = 1e-3, repeat: int | None = None,
+             **kw) -> tuple[float, dict]:
+    """Best-of-``repeat`` wall time per step of ``steps`` steps from the release."""
+    best = None
+    for _ in range(REPEAT if repeat is None else repeat):
+        m = falling_plate(n)
+        t0 = time.perf_counter()
+        sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False, **kw)
+        wall = time.perf_counter() - t0
+        if best is None or wall < best[0]:
+            best = (wall, sol.stats, m.ndof)
+    wall, stats, ndof = best
+    return wall / stats["n_steps"], dict(stats, ndof=ndof, wall=wall)
 
 
 class Timers:
@@ -119,27 +130,23 @@ def main() -> None:
     print(f"BLAS pools: {blas}")
 
     # 1. the seed's plate over the full second
-    t0 = time.perf_counter()
-    m = falling_plate(2)
-    sol = simulate(m, (0.0, 1.0), 1e-3, rho_inf=1.0, progress=False)
-    wall = time.perf_counter() - t0
-    st = sol.stats
-    print(f"\n2 x 2 plate (108 coordinates), 1 s with h = 1e-3: wall {wall:.2f} s "
+    _, st = per_step(2, 1000)
+    wall = st["wall"]
+    print(f"\n2 x 2 plate (108 coordinates), 1 s with h = 1e-3 (best of {REPEAT}): wall {wall:.2f} s "
           f"({st['n_steps']} steps, {st['n_newton']} Newton iterations, "
           f"{1e3 * wall / st['n_steps']:.2f} ms/step) -> "
           f"{'FASTER' if wall < 1.0 else 'SLOWER'} than real time ({1.0 / wall:.2f} x)")
     for newton in ("modified",):
-        t0 = time.perf_counter()
-        s2 = simulate(falling_plate(2), (0.0, 1.0), 1e-3, rho_inf=1.0, progress=False, newton=newton)
-        w2 = time.perf_counter() - t0
-        print(f"  {newton} Newton: wall {w2:.2f} s ({s2.stats['n_newton']} iterations, "
-              f"{s2.stats['n_factorizations']} factorisations)")
+        _, s2 = per_step(2, 1000, newton=newton)
+        print(f"  {newton} Newton: wall {s2['wall']:.2f} s ({s2['n_newton']} iterations, "
+              f"{s2['n_factorizations']} factorisations)")
 
     # 2. BLAS threads on the dense (108) and sparse (3468) paths
     print("\nBLAS threads (ms/step):")
     for n, steps in ((2, 200), (16, 10)):
-        one, _ = per_step(n, steps, blas_threads=1)
-        allt, info = per_step(n, steps, blas_threads=None)
+        rep = 1 if n >= 16 else None
+        one, _ = per_step(n, steps, blas_threads=1, repeat=rep)
+        allt, info = per_step(n, steps, blas_threads=None, repeat=rep)
         print(f"  {n:2d} x {n:<2d} ({info['ndof']:5d} coordinates): 1 thread {1e3 * one:8.2f}, "
               f"default threads {1e3 * allt:8.2f}  (ratio {allt / one:.2f})")
 
@@ -152,7 +159,7 @@ def main() -> None:
     out = {}
     for n in series:
         steps = {2: 200, 4: 100, 8: 40, 16: 10, 32: 5}[n]
-        t, info = per_step(n, steps, linear_solver="sparse")
+        t, info = per_step(n, steps, linear_solver="sparse", repeat=1 if n >= 16 else None)
         out[n] = t
         nel = n * n
         ratio = f"{t / prev:.2f}" if prev else ""
@@ -165,6 +172,43 @@ def main() -> None:
     # 4. where the time goes
     breakdown(2, 200)
     breakdown(16, 10)
+
+    # 5. the sparse LU: SuperLU's default column ordering against its symmetric mode
+    lu_orderings((16,) if args.quick else (16, 32))
+
+
+def lu_orderings(sizes) -> None:
+    """SuperLU on the generalized-alpha iteration matrix ``[[M + s K, C^T], [C, 0]]`` at the
+    release (s = beta h^2, h = 1e-3): default options (COLAMD, partial pivoting) against
+    ``permc_spec='MMD_AT_PLUS_A', diag_pivot_thresh=0, SymmetricMode`` (the matrix is
+    structurally symmetric, its upper block SPD)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from ancflex.integrate.newton import saddle_matrix
+    print("\nSuperLU orderings on the iteration matrix (best of 3):")
+    variants = {"default (COLAMD)": {},
+                "symmetric mode (MMD_AT_PLUS_A, no pivoting)": dict(
+                    permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                    options=dict(SymmetricMode=True))}
+    for n in sizes:
+        m = falling_plate(n)
+        q, v = m.initial_state()
+        K, _ = m.force_jacobians(0.0, q, v)
+        s = 0.25 * 1e-3**2
+        S = sp.csc_matrix(saddle_matrix(sp.csr_matrix(m.mass()) + s * sp.csr_matrix(K),
+                                        m.constraint_jacobian(0.0, q), "sparse"))
+        b = np.random.default_rng(0).standard_normal(S.shape[0])
+        for name, opts in variants.items():
+            times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                lu = spla.splu(S, **opts)
+                times.append(time.perf_counter() - t0)
+            x = lu.solve(b)
+            res = np.linalg.norm(S @ x - b) / np.linalg.norm(b)
+            print(f"  {n:2d} x {n:<2d} ({S.shape[0]:5d}): {name:44s} {1e3 * min(times):8.1f} ms, "
+                  f"nnz(L+U) {lu.L.nnz + lu.U.nnz:9d}, residual {res:.1e}")
 
 
 if __name__ == "__main__":

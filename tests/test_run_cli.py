@@ -248,3 +248,25 @@ def test_buffered_writer_writes_the_same_file_as_the_plain_one(tmp_path):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     np.testing.assert_array_equal(a.lam, b.lam)
     assert a.stats == b.stats | {"wall_time": a.stats["wall_time"]}
+
+
+def test_vtu_of_a_planar_cable_is_a_polyline(tmp_path):
+    from ancflex import Material, Model
+    from ancflex.io.export import write_vtu
+    from ancflex.mesh.base import ElementBlock, Mesh
+    nel = 3
+    coords = np.zeros((nel + 1, 2, 2))
+    coords[:, 0, 0], coords[:, 1, 0] = np.linspace(0.0, 1.0, nel + 1), 1.0
+    mesh = Mesh(2, ("r", "r_x"), coords, [ElementBlock(
+        "cable", np.stack([np.arange(nel), np.arange(1, nel + 1)], 1), ("r", "r_x"),
+        np.full(nel, 1.0 / nel))])
+    m = Model(2)
+    m.add_mesh(mesh, material=Material(E=1e6, rho=1000.0), area=1e-4, inertia=1e-10)
+    q = m.reference_coordinates()
+    q[m.dofs(np.arange(nel + 1), ("r",), [1])] += 0.1                   # translated up 0.1
+    out = meshio.read(write_vtu(tmp_path / "c.vtu", m, q, t=0.5))
+    assert out.cells_dict["line"].shape == (nel * 4, 2) and out.points.shape == (nel * 5, 3)
+    np.testing.assert_allclose(out.points[:, 1], 0.1, atol=1e-14)
+    np.testing.assert_allclose(out.points[:, 0], np.repeat(np.arange(nel), 5) / nel
+                               + np.tile(np.linspace(0, 1, 5), nel) / nel, atol=1e-14)
+    np.testing.assert_allclose(out.point_data["displacement"][:, 2], 0.0)

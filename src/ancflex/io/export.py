@@ -3,8 +3,8 @@
 Elements are sampled, not their nodes: a bicubic plate element becomes an ``n x n`` grid of
 points joined by ``(n-1)^2`` quads, a cable or beam element a polyline of ``n`` points (planar
 models get ``z = 0``), a rigid body one vertex at its centre.  Point data: ``displacement``
-from the reference configuration; field data: ``time``.  A ``series.pvd`` collection lists
-the files with their times, so ParaView plays the series on the true time axis.
+from the reference configuration.  The times are in the ``series.pvd`` collection (meshio's
+VTU writer drops field data), so ParaView plays the series on the true time axis.
 
 * :func:`shape_cells` -- points and cells of a model at coordinates ``q``;
 * :func:`write_vtu` -- one file;
@@ -69,12 +69,12 @@ def shape_cells(model, q: np.ndarray, n: int = DEFAULT_SAMPLES):
 
 def write_vtu(path, model, q: np.ndarray, *, t: float | None = None, n: int = DEFAULT_SAMPLES,
               reference: np.ndarray | None = None) -> Path:
-    """Write the deformed shape at ``q`` to ``path`` (``.vtu``)."""
+    """Write the deformed shape at ``q`` to ``path`` (``.vtu``); ``t`` is not stored in the
+    file (see :func:`write_pvd`)."""
     import meshio
     pts, cells = shape_cells(model, q, n)
     ref, _ = shape_cells(model, model.reference_coordinates() if reference is None else reference, n)
-    mesh = meshio.Mesh(pts, cells, point_data={"displacement": pts - ref},
-                       field_data={} if t is None else {"time": np.array([float(t)])})
+    mesh = meshio.Mesh(pts, cells, point_data={"displacement": pts - ref})
     path = Path(path)
     meshio.write(path, mesh, file_format="vtu")
     return path
