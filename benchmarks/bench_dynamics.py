@@ -139,7 +139,8 @@ def main() -> None:
     for newton in ("modified",):
         _, s2 = per_step(2, 1000, newton=newton)
         print(f"  {newton} Newton: wall {s2['wall']:.2f} s ({s2['n_newton']} iterations, "
-              f"{s2['n_factorizations']} factorisations)")
+              f"{s2['n_factorizations']} factorisations) -> "
+              f"{'FASTER' if s2['wall'] < 1.0 else 'SLOWER'} than real time ({1.0 / s2['wall']:.2f} x)")
 
     # 2. BLAS threads on the dense (108) and sparse (3468) paths
     print("\nBLAS threads (ms/step):")
