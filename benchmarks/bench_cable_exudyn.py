@@ -5,7 +5,7 @@ Run:  python benchmarks/bench_cable_exudyn.py [--k 5] [--repeat 3]
 
 Problem: L = 1 m, 10 x 10 mm section, E = 10 MPa (``EA L^2 / EI = 1.2e5``), clamped at
 x = 0, dead tip force ``P = k EI / L^2`` downwards (default ``k = 5``), 10 equal load steps
-in both codes, Newton to relative residual tolerances ``ANCFLEX_TOL = 1e-7`` (see there) and
+in both codes, Newton to relative residual tolerances ``ANCFLEX_TOL = 1e-10`` (see there) and
 ``EXUDYN_TOL = 1e-8`` (Exudyn's default); either is far below the discretisation errors.  Both meshes: 8 ... 128 equal elements, the same nodes.
 
 Prints (1) the tip position of both against the inextensible elastica (from
@@ -40,9 +40,9 @@ MAT = Material(E=1.0e7, rho=1000.0, nu=0.3)
 EI = MAT.E * SECTION.Iz
 EA = MAT.E * SECTION.A
 N_STEPS = 10
-#: ancflex Newton tolerance.  The default 1e-10 (relative to the load) cannot be met from 128
-#: elements on: the residual floor is round-off, ~ |K| eps |q|, growing like nel^3 (bending)
-ANCFLEX_TOL = 1e-7
+#: ancflex Newton tolerance (the default; solve_static also accepts a residual at its
+#: round-off floor ~ |K| eps |q|, which grows like nel^3 for bending-dominated cables)
+ANCFLEX_TOL = 1e-10
 #: Exudyn's default static Newton relative tolerance
 EXUDYN_TOL = 1e-8
 SIZES = (8, 16, 32, 64, 128)

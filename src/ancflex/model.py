@@ -35,7 +35,7 @@ from .materials import Material
 from .mesh.base import Mesh
 
 #: up to this many coordinates the tangent is returned as a dense array
-DENSE_TANGENT_LIMIT = 300
+DENSE_TANGENT_LIMIT = 200
 
 #: family name -> (module, class); each class is built as ``cls.from_block(X0, size, material, **params)``
 FAMILIES = {

@@ -11,7 +11,7 @@ import scipy.sparse.linalg as spla
 from ..errors import SingularSystemError
 
 #: below this many unknowns a dense LU is faster than SuperLU
-DENSE_LIMIT = 400
+DENSE_LIMIT = 200
 #: below this reciprocal condition number a dense matrix counts as singular
 RCOND_SINGULAR = 1e-17
 
@@ -21,9 +21,11 @@ def is_sparse(A) -> bool:
 
 
 def saddle_matrix(K, Cq):
-    """``[[K, Cq^T], [Cq, 0]]``, sparse when K is sparse."""
+    """``[[K, Cq^T], [Cq, 0]]``: sparse when K is sparse, dense when K is dense."""
     m = Cq.shape[0]
-    if is_sparse(K) or is_sparse(Cq):
+    if not is_sparse(K) and is_sparse(Cq):
+        Cq = Cq.toarray()
+    if is_sparse(K):
         return sp.csc_array(sp.bmat([[sp.csr_array(K), sp.csr_array(Cq).T],
                                      [sp.csr_array(Cq), None]], format="csc")) if m else sp.csc_array(K)
     Cq = np.asarray(Cq)

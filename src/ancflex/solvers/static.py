@@ -14,12 +14,14 @@ A step whose Newton iteration fails is cut in half (up to ``max_cuts`` times) be
 """
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from .._threads import single_threaded_blas
 from ..errors import ConvergenceError, InputError, SingularSystemError
@@ -31,6 +33,8 @@ NEWTON_MAXITER = 25
 NEWTON_RTOL = 1e-10
 MAX_CUTS = 8
 INCREMENT_RTOL = 1e-10
+#: residual round-off floor relative to |K| |q| (a few hundred machine epsilons)
+ROUNDOFF = 1e-13
 
 
 @dataclass
@@ -115,6 +119,8 @@ def solve_static(system, *, n_steps: int = 10, t: float = 1.0, q_start: np.ndarr
             log.info("static: cutting the load increment to %.3g", dlam)
             continue
         q, mu, lam_done = q_new, mu_new, lam_try
+        if it <= 4 and dlam < 1.0 / int(n_steps):     # easy step after a cut: grow again
+            dlam = min(2.0 * dlam, 1.0 / int(n_steps))
         lf.append(lam_done)
         qs.append(q.copy())
         lams.append(mu.copy())
@@ -124,20 +130,29 @@ def solve_static(system, *, n_steps: int = 10, t: float = 1.0, q_start: np.ndarr
 
 
 def _newton(system, q, mu, lam, t, tol, max_iter, qscale, where):
-    """Full Newton on the saddle-point system; converged when the scaled residual < tol."""
+    """Full Newton on the saddle-point system.
+
+    Converged when the residual, scaled by the load, is below ``tol`` — or below its
+    round-off floor ``ROUNDOFF * |K|_inf * |q|_inf``, which for slender, axially stiff
+    structures lies above any fixed tolerance — or when the increment is at round-off level.
+    """
     q = q.copy()
     mu = mu.copy()
     fscale = None
     res = np.inf
     n = q.size
+    kw = {"dense": True} if "dense" in inspect.signature(system.internal_force_and_tangent).parameters else {}
     for it in range(max_iter + 1):
-        fint, K = system.internal_force_and_tangent(q)
+        fint, K = system.internal_force_and_tangent(q, **kw)
         fext = system.external_force(t, q)
         Cq = system.constraint_jacobian(t, q)
         C = system.constraints(t, q)
         r = lam * fext - fint - (Cq.T @ mu if mu.size else 0.0)
         if fscale is None:
-            fscale = max(np.linalg.norm(lam * fext), np.linalg.norm(fint), 1e-12)
+            Kabs = abs(K) if sp.issparse(K) else np.abs(K)
+            knorm = float(np.asarray(Kabs.sum(axis=1)).max()) if K.shape[0] else 0.0
+            floor = ROUNDOFF * knorm * max(qscale, float(np.abs(q).max()))
+            fscale = max(np.linalg.norm(lam * fext), np.linalg.norm(fint), floor / tol, 1e-12)
         res = np.linalg.norm(r) / fscale + np.linalg.norm(C) / qscale
         if not np.isfinite(res):
             raise ConvergenceError("NaN or Inf in the residual", where=where, q=q, residual=res,
