@@ -159,3 +159,11 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
         click.echo(f"{d / 'results.h5'} keeps the steps done (up to t = {sol.t[-1]:.9g} s)",
                    err=True)
         sys.exit(1)
+
+
+def _register() -> None:
+    from .reproduce.command import reproduce
+    main.add_command(reproduce)
+
+
+_register()

@@ -60,6 +60,13 @@ def weighted_max_norm(x: np.ndarray, w: np.ndarray | float) -> float:
     return float(np.max(np.abs(x) * w))
 
 
+#: SuperLU options for the (structurally symmetric) iteration matrices: minimum degree on
+#: A^T + A with diagonal pivoting first is 3-6x faster than the default COLAMD ordering on
+#: plate meshes of 16 x 16 and up (benchmarks/bench_dynamics.py), same residual
+SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0,
+                "options": {"SymmetricMode": True}}
+
+
 def choose_linear_solver(option: str, size: int, *matrices) -> str:
     """Return ``'dense'`` or ``'sparse'``.
 
@@ -94,7 +101,7 @@ class LinearSolver:
         n = A.shape[0]
         if kind == "sparse":
             try:
-                self._lu = spla.splu(sp.csc_matrix(A))
+                self._lu = spla.splu(sp.csc_matrix(A), **SPLU_OPTIONS)
             except RuntimeError as exc:  # "Factor is exactly singular"
                 raise SingularSystemError(f"singular {what} ({n} x {n}): {exc}") from exc
             self._solve = self._lu.solve

@@ -10,7 +10,9 @@ differences that belong to the problem, not to the method, so a reader can tell 
 * quadrature: the full model with a 5 x 5 instead of the exact 7 x 7 membrane Gauss rule.
 
 Every parameter the seed leaves open is a field of :class:`FallingPlate` with its default
-documented there.
+documented there; ``ancflex reproduce falling-plate`` takes them from the built-in scenario
+``falling_plate.toml`` (the same file as ``examples/falling_plate.toml``), so the example
+and ``ancflex run`` of that file simulate the same plate with the same step.
 """
 from __future__ import annotations
 
@@ -25,6 +27,9 @@ from .. import Material, Model, rectangular_plate
 from ..integrate import simulate
 from ..io import plots
 from ..reduction import reduce
+
+
+BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "falling_plate.toml"
 
 
 @dataclass
@@ -54,11 +59,11 @@ class FallingPlate:
     t_end : float
         Simulated time [s] (*assumed* 1.0: the seed's figure shows the first second of the fall).
     h : float
-        Time step [s] (*assumed* 1e-3; the corner trajectory changes by < 1e-3 of the plate
-        size when it is halved, see docs).
+        Time step [s] (*assumed* 2.5e-4: free-corner error 5e-5 m at 0.5 s against a 4x finer
+        step, see docs/dynamics.md).
     rho_inf : float
-        Generalized-alpha spectral radius (*assumed* 0.9: slight numerical damping of the
-        highest, unresolved membrane frequencies).
+        Generalized-alpha spectral radius (*assumed* 1: no numerical damping, energy
+        conserving; the pin is a linear constraint, so rho_inf = 1 is stable).
     snapshot_times : list of float
         Times of the snapshots in the figure.
     perturbation : float
@@ -82,13 +87,39 @@ class FallingPlate:
     modes: int = 3
     quadrature: int = 7
     t_end: float = 1.0
-    h: float = 1e-3
-    rho_inf: float = 0.9
+    h: float = 2.5e-4
+    rho_inf: float = 1.0
     snapshot_times: list = field(default_factory=lambda: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
     perturbation: float = 1e-6
     fine_mesh: int = 4
     context: bool = True
     tensors: bool = True
+
+    @classmethod
+    def from_scenario(cls, path=None, **overrides) -> "FallingPlate":
+        """Parameters from a falling-plate scenario file (default: the built-in one,
+        ``ancflex/scenarios/builtin/falling_plate.toml``, also ``examples/falling_plate.toml``)."""
+        import tomllib
+        from ..scenarios import load_scenario
+        path = Path(path) if path is not None else BUILTIN
+        load_scenario(path)                                    # full validation first
+        d = tomllib.loads(path.read_text())
+        body = d["bodies"][0]
+        mat = d["materials"][body["material"]]
+        if body.get("type") != "plate" or body["size"][0] != body["size"][1] or body["mesh"][0] != body["mesh"][1]:
+            from ..errors import ScenarioError
+            raise ScenarioError("bodies[0]", "the falling-plate reproduction needs one square plate "
+                                "with a square mesh")
+        dyn = d.get("dynamics", {})
+        g = d.get("loads", {}).get("gravity", [0.0, 0.0, -9.81])
+        kw = {"size": body["size"][0], "thickness": body["thickness"], "rho": mat["rho"], "E": mat["E"],
+              "nu": mat.get("nu", 0.3), "g": float(np.linalg.norm(g)), "mesh": body["mesh"][0],
+              "quadrature": body.get("quadrature", 7)}
+        for key in ("t_end", "h", "rho_inf"):
+            if key in dyn:
+                kw[key] = dyn[key]
+        kw.update(overrides)
+        return cls(**kw)
 
     def model(self, mesh: int | None = None, quadrature: int | None = None):
         m = Model(3)
@@ -108,7 +139,7 @@ def _corners(model, body, Q):
 def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = None,
         progress: bool | None = None, log=print) -> dict:
     """Run the example; write figures, results and ``summary.json`` to ``out``."""
-    cfg = config or FallingPlate()
+    cfg = config or FallingPlate.from_scenario()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {"example": "falling-plate", "parameters": asdict(cfg), "runs": {}}

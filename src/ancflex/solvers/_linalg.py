@@ -53,7 +53,8 @@ class Factorized:
                         raise sla.LinAlgError(f"reciprocal condition number {rcond:.1e}")
                     self._solve = lambda b: sla.lu_solve(self._lu, b)
                 else:
-                    lu = spla.splu(sp.csc_array(A))
+                    from ..integrate.newton import SPLU_OPTIONS
+                    lu = spla.splu(sp.csc_array(A), **SPLU_OPTIONS)
                     self._solve = lu.solve
         except (RuntimeError, sla.LinAlgError, sla.LinAlgWarning, ValueError) as exc:
             raise SingularSystemError(

@@ -1,0 +1,34 @@
+"""``ancflex reproduce NAME``: the click command (registered by :mod:`ancflex.cli`)."""
+from __future__ import annotations
+
+import click
+
+from . import EXAMPLES, get
+
+
+_HELP = ("Reproduce one of the seed's examples with figures, results files and a JSON summary. "
+         "NAME: " + "; ".join(f"{k}: {v[2]}" for k, v in sorted(EXAMPLES.items())) + ".")
+
+
+@click.command(help=_HELP)
+@click.argument("name", type=click.Choice(sorted(EXAMPLES)), metavar="NAME")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Output directory (default: out/NAME).")
+@click.option("--scenario", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Scenario file with the example's parameters (default: the built-in one).")
+@click.option("--t-end", type=float, default=None, help="Simulated time [s] (default: the example's).")
+@click.option("--quick", is_flag=True, help="Skip the context runs (sensitivity, Gauss rule, fine mesh).")
+@click.option("--progress/--no-progress", default=None, help="Progress bars (default: on a terminal).")
+def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | None, quick: bool, progress: bool | None) -> None:
+    fn = get(name)
+    mod = __import__(fn.__module__, fromlist=["_"])
+    cfg = mod.FallingPlate.from_scenario(scenario) if name == "falling-plate" else None
+    if cfg is not None:
+        if t_end is not None:
+            if not t_end > 0:
+                raise click.BadParameter("must be positive", param_hint="--t-end")
+            cfg.t_end = t_end
+            cfg.snapshot_times = [s for s in cfg.snapshot_times if s <= t_end] or [0.0, t_end]
+        if quick:
+            cfg.context = False
+    fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
