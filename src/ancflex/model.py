@@ -606,7 +606,9 @@ class Model:
         return all(c.linear for c in self.active_constraints())
 
     def constraint_force_jacobian(self, t: float, q: np.ndarray, lam: np.ndarray):
-        """``d(C_q^T lam)/dq``: the constraints' geometric stiffness (zero for linear ones)."""
+        """``d(C_q^T lam)/dq``: the constraints' geometric stiffness; None when all are linear."""
+        if self.linear_constraints:
+            return None
         out = sp.csr_array((self.ndof, self.ndof))
         k = 0
         for c in self.active_constraints():

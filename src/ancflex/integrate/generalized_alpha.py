@@ -304,7 +304,10 @@ class GeneralizedAlpha(Integrator):
             if m:
                 Cq = sysm.constraint_jacobian(t1, q)
                 c = np.asarray(sysm.constraints(t1, q), dtype=float).reshape(-1)
-                r += np.asarray(Cq.T @ lam).reshape(-1)
+                cache = getattr(self, "_cqt", None)
+                if cache is None or cache[0] is not Cq:    # constant C_q: transpose once
+                    cache = self._cqt = (Cq, Cq.T.tocsr() if sp.issparse(Cq) else np.asarray(Cq).T)
+                r += np.asarray(cache[1] @ lam).reshape(-1)
             else:
                 Cq, c = None, np.zeros(0)
             self._check_finite(t1, q, f, c, k)
