@@ -10,7 +10,6 @@ models, sparse shift-invert ``eigsh`` for large ones.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from ._linalg import free_coordinate_basis
+from ._result import save_result
 
 #: at or below this many free coordinates a dense eigensolver is used
 DENSE_EIG_LIMIT = 2000
@@ -43,16 +43,8 @@ class ModalResult:
         return {"omega_rad_s": self.omega.tolist(), "frequency_hz": self.frequencies.tolist()}
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        if path.suffix == ".json":
-            path.write_text(json.dumps(self.to_dict(), indent=1))
-        else:
-            import h5py
-            with h5py.File(path, "w") as f:
-                f["omega"] = self.omega
-                f["modes"] = self.modes
-                f["q"] = self.q
-        return path
+        """Write ``.json`` (frequencies) or ``.h5`` (frequencies, modes, state) by suffix."""
+        return save_result(path, self.to_dict(), {"omega": self.omega, "modes": self.modes, "q": self.q})
 
 
 def modal_analysis(system, n_modes: int = 10, *, q: np.ndarray | None = None, t: float = 0.0,

@@ -15,7 +15,6 @@ A step whose Newton iteration fails is cut in half (up to ``max_cuts`` times) be
 from __future__ import annotations
 
 import inspect
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ import scipy.sparse as sp
 from .._threads import single_threaded_blas
 from ..errors import ConvergenceError, InputError, SingularSystemError
 from ._linalg import Factorized, saddle_matrix
+from ._result import save_result
 
 log = logging.getLogger(__name__)
 
@@ -59,19 +59,10 @@ class StaticResult:
                 "reactions_final": self.lam[-1].tolist() if self.lam else []}
 
     def save(self, path: str | Path) -> Path:
-        """Write ``.json`` or ``.h5`` (by suffix)."""
-        path = Path(path)
-        if path.suffix == ".json":
-            path.write_text(json.dumps(self.to_dict(), indent=1))
-        else:
-            import h5py
-            with h5py.File(path, "w") as f:
-                f["load_factor"] = self.load_factor
-                f["q"] = self.q
-                f["iterations"] = np.asarray(self.iterations)
-                f.attrs["success"] = self.success
-                f.attrs["message"] = self.message
-        return path
+        """Write ``.json`` (summary, final state) or ``.h5`` (the whole path) by suffix."""
+        return save_result(path, self.to_dict(),
+                           {"load_factor": self.load_factor, "q": self.q, "iterations": self.iterations},
+                           {"success": self.success, "message": self.message})
 
 
 @single_threaded_blas
