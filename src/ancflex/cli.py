@@ -142,7 +142,8 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
     click.echo(f"steps {st['n_steps']} (rejected {st['n_rejected']}, smallest step "
                f"{st['min_step_used']:.3g} s), Newton iterations {st['n_newton']}, tangents "
                f"{st['n_jac']}, factorisations {st['n_factorizations']}, wall time "
-               f"{st['wall_time']:.3g} s ({(sol.t[-1] - sol.t[0]) / st['wall_time']:.3g} x real time)")
+               f"{st['wall_time']:.3g} s for {sol.t[-1] - sol.t[0]:.3g} s simulated "
+               f"({st['wall_time'] / max(sol.t[-1] - sol.t[0], 1e-300):.3g} s of wall time per simulated second)")
     if sol.energy is not None and len(sol.energy) > 1:
         drift = float(np.max(np.abs(sol.energy - sol.energy[0])))
         click.echo(f"energy drift max|E - E0| = {drift:.3e} J ({drift / scale:.2e} of the largest "

@@ -250,7 +250,8 @@ class Integrator:
             self.M = sp.csr_matrix(self.M)
         else:
             self.M = to_dense(self.M)
-        self._mass_solver = LinearSolver(self.M, self.linear_solver, what="mass matrix")
+        self._mass_lu = None   # factored on first use: a constrained model may have coordinates
+                               # without mass (unused gradients held by constraints)
 
         self.status = "running"
         self.message = ""
@@ -278,6 +279,12 @@ class Integrator:
         self._g_last = [float(ev.g(t0, self.state.q, self.state.v)) for _, ev in self.state_events]
 
     # ----------------------------------------------------------------- public interface
+    @property
+    def _mass_solver(self) -> LinearSolver:
+        if self._mass_lu is None:
+            self._mass_lu = LinearSolver(self.M, self.linear_solver, what="mass matrix")
+        return self._mass_lu
+
     @property
     def t(self) -> float:
         return self.state.t
@@ -426,7 +433,7 @@ class Integrator:
                                      f"of size {v.size}, expected {self.ndof}")
         Lam = np.zeros(self.system.n_constraints())
         if ev.project:
-            v, Lam = project_velocities(self.system, st.t, st.q, v, self._mass_solver)
+            v, Lam = project_velocities(self.system, st.t, st.q, v, self.M, self.linear_solver)
         st.v = v
         dv = v - v_minus
         rec = EventRecord(name=ev.name or f"event{index}", kind=kind, index=index, t=st.t,

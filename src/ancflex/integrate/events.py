@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from .newton import LinearSolver, to_dense
+from .newton import LinearSolver, saddle_matrix
 
 #: Default event location tolerance (seconds): the located event time is within this
 #: distance of the zero of ``g`` along the discrete solution.
@@ -140,28 +140,26 @@ class EventRecord:
     terminal: bool = False
 
 
-def project_velocities(system, t: float, q: np.ndarray, v: np.ndarray,
-                       mass_solver: LinearSolver) -> tuple[np.ndarray, np.ndarray]:
+def project_velocities(system, t: float, q: np.ndarray, v: np.ndarray, M,
+                       kind: str = "dense") -> tuple[np.ndarray, np.ndarray]:
     """Mass-weighted projection of ``v`` onto ``C_q v + C_t = 0``.
 
     Returns ``(v_plus, Lambda)`` with ``M (v_plus - v) = -C_q^T Lambda``; this is the
     velocity after a perfectly inelastic impact on the active constraints, which conserves
-    every momentum component that the constraint impulses do not act on.
-
-    ``mass_solver`` solves with the (constant) mass matrix.
+    every momentum component that the constraint impulses do not act on.  Solved as the
+    saddle-point system ``[M C_q^T; C_q 0] [dv; Lambda] = [0; -(C_q v + C_t)]``, which needs
+    no inverse of ``M`` (coordinates without mass but held by constraints are fine).
     """
     m = system.n_constraints()
     if m == 0:
         return v.copy(), np.zeros(0)
-    Cq = to_dense(system.constraint_jacobian(t, q))
+    Cq = system.constraint_jacobian(t, q)
     Ct = np.asarray(system.constraint_time_derivative(t, q), dtype=float)
-    Y = np.asarray(mass_solver.solve(Cq.T))            # M^-1 C_q^T, (ndof, m)
-    Y = Y.reshape(len(v), m)
-    S = Cq @ Y                                          # C_q M^-1 C_q^T
-    rhs = Cq @ v + Ct
-    Lam = np.linalg.solve(S, rhs)                       # Lambda = S^-1 (C_q v + C_t)
-    v_plus = v - Y @ Lam
-    return v_plus, Lam
+    rhs = np.asarray(Cq @ v).reshape(-1) + Ct
+    n = v.size
+    sol = LinearSolver(saddle_matrix(M, Cq, kind), kind, what="impact system [M C_q^T; C_q 0]").solve(
+        np.concatenate([np.zeros(n), -rhs]))
+    return v + sol[:n], sol[n:]
 
 
 def locate(phi: Callable[[float], tuple[float, object]], tau1: float, g0: float, g1: float,

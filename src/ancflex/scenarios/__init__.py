@@ -16,3 +16,4 @@ from .dynamics import Run, build_run   # registers [dynamics], [damping], [[latc
 
 __all__ = ["Run", "Scenario", "build_model", "build_run", "load_scenario"]
 from . import bodies_lines  # noqa: E402,F401  registers the cable, beam3d and net body types
+from . import rigid  # noqa: E402,F401  registers [[rigid_bodies]] and [[contacts]]

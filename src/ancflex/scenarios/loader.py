@@ -36,6 +36,8 @@ SECTIONS: dict[str, Callable[[Table], dict]] = {}
 #: name -> parser(list[Table]) -> list ; top-level arrays of tables (``[[name]]``), e.g. the
 #: ``[[latches]]`` of :mod:`ancflex.scenarios.dynamics`; absent arrays give an empty list
 ARRAY_SECTIONS: dict[str, Callable[[list[Table]], list]] = {}
+#: functions ``hook(scenario, model)`` run by :func:`build_model` after bodies and constraints
+MODEL_HOOKS: list[Callable] = []
 #: body type -> builder(Table, model dim) -> (Mesh, family params dict)
 BODY_TYPES: dict[str, Callable[[Table, int], tuple[Any, dict]]] = {}
 
@@ -254,6 +256,8 @@ def build_model(sc: Scenario) -> Model:
                 model.fix(nodes, tuple(kinds), c["components"], name=c["key"])
         except InputError as exc:
             raise ScenarioError(c["key"], str(exc)) from exc
+    for hook in MODEL_HOOKS:          # more bodies (rigid), contacts: before loads size vectors
+        hook(sc, model)
     if sc.loads["gravity"] is not None:
         model.set_gravity(sc.loads["gravity"])
     for ld in sc.loads["nodal"]:

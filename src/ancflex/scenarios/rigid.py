@@ -1,0 +1,116 @@
+"""``[[rigid_bodies]]`` and ``[[contacts]]`` scenario tables.
+
+``[[rigid_bodies]]``: ``name``, ``mass`` [kg], ``position`` (centre of mass), and either
+``inertia`` (3 principal values or a 3x3 tensor about the centre of mass, body axes) with an
+optional ``orientation`` (3x3 rotation, columns = body axes) for a 6-DOF rigid body in natural
+coordinates (3D only), or no inertia for a point mass (a particle: 2D or 3D).  ``attach`` is
+a list of ``{body, nodes, kinds}``: flexible nodes fixed to the rigid body.  Give a rigid
+body an initial velocity with ``[[initial_velocity]] body = NAME``.
+
+``[[contacts]]``: a sphere of ``radius`` [m] centred on a rigid body or point mass
+(``sphere``) against flexible ``bodies``: penalty ``stiffness`` [N/m^exponent],
+``exponent`` (default 1.5, Hertz), Hunt-Crossley ``damping`` [s/m] (default 0), ``n_points``
+sample points per element direction (default 4).  The seed's net example states none of these
+(only the body's momentum): they are parameters.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ScenarioError
+from .loader import MODEL_HOOKS, _nodes, array_section
+from .schema import Table, at_least, non_negative, positive
+
+
+@array_section("rigid_bodies")
+def _rigid_bodies(tables: list[Table]) -> list[dict]:
+    out = []
+    for t in tables:
+        d = {"key": t.path, "name": t.get("name", str), "mass": t.get("mass", float, check=positive),
+             "position": t.get("position", ("vector", None)),
+             "inertia": t.get("inertia", Any, None), "orientation": t.get("orientation", Any, None),
+             "attach": []}
+        for a in t.array_of_tables("attach"):
+            d["attach"].append({"key": a.path, "body": a.get("body", str), "nodes": a.get("nodes", Any),
+                                "kinds": a.get("kinds", Any, ["r"])})
+            a.finish()
+        t.finish()
+        out.append(d)
+    return out
+
+
+@array_section("contacts")
+def _contacts(tables: list[Table]) -> list[dict]:
+    out = []
+    for t in tables:
+        bodies = t.get("bodies", Any)
+        if not (isinstance(bodies, list) and bodies and all(isinstance(b, str) for b in bodies)):
+            raise ScenarioError(t.key("bodies"), "must be a non-empty list of body names")
+        out.append({"key": t.path, "sphere": t.get("sphere", str), "bodies": bodies,
+                    "radius": t.get("radius", float, check=positive),
+                    "stiffness": t.get("stiffness", float, check=positive),
+                    "exponent": t.get("exponent", float, 1.5, check=lambda v: None if v >= 1 else "must be >= 1"),
+                    "damping": t.get("damping", float, 0.0, check=non_negative),
+                    "n_points": t.get("n_points", int, 4, check=at_least(1))})
+        t.finish()
+    return out
+
+
+def _build(sc, model) -> None:
+    from ..contact import SphereContact
+    for rb in sc.sections.get("rigid_bodies", []):
+        key = rb["key"]
+        pos = np.asarray(rb["position"], dtype=float)
+        if pos.size != model.dim:
+            raise ScenarioError(key + ".position", f"must have {model.dim} components")
+        if rb["name"] in model.bodies:
+            raise ScenarioError(key + ".name", f"a body named '{rb['name']}' exists already")
+        try:
+            if rb["inertia"] is None:
+                if rb["orientation"] is not None:
+                    raise ScenarioError(key + ".orientation", "a point mass (no inertia) has no orientation")
+                node = model.add_nodes(("r",), pos[None, None, :])
+                model.add_point_mass(int(node[0]), rb["mass"])
+                from ..model import Body
+                model.bodies[rb["name"]] = Body(rb["name"], model, node, {"center": node, "all": node})
+                body = model.bodies[rb["name"]]
+            else:
+                J = np.asarray(rb["inertia"], dtype=float)
+                J = np.diag(J) if J.shape == (3,) else J
+                if J.shape != (3, 3):
+                    raise ScenarioError(key + ".inertia", "give 3 principal values or a 3x3 tensor")
+                R = None if rb["orientation"] is None else np.asarray(rb["orientation"], dtype=float)
+                body = model.add_rigid_body(rb["mass"], J, pos, R, name=rb["name"])
+        except InputError as exc:
+            if isinstance(exc, ScenarioError):
+                raise
+            raise ScenarioError(key, str(exc)) from exc
+        for a in rb["attach"]:
+            if a["body"] not in model.bodies:
+                raise ScenarioError(a["key"] + ".body", f"unknown body '{a['body']}'")
+            if rb["inertia"] is None:
+                raise ScenarioError(a["key"], "attach needs a rigid body with inertia (a 6-DOF body)")
+            kinds = a["kinds"] if isinstance(a["kinds"], list) else [a["kinds"]]
+            for n in _nodes(model.bodies[a["body"]], a["nodes"], a["key"] + ".nodes"):
+                try:
+                    model.attach(int(n), body, tuple(kinds))
+                except InputError as exc:
+                    raise ScenarioError(a["key"], str(exc)) from exc
+    for c in sc.sections.get("contacts", []):
+        if c["sphere"] not in model.bodies:
+            raise ScenarioError(c["key"] + ".sphere", f"unknown body '{c['sphere']}'")
+        for b in c["bodies"]:
+            if b not in model.bodies:
+                raise ScenarioError(c["key"] + ".bodies", f"unknown body '{b}'")
+        node = int(model.bodies[c["sphere"]].nodes[0])
+        try:
+            model.extra_forces.append(SphereContact(model, node, c["radius"], c["bodies"],
+                                                    stiffness=c["stiffness"], exponent=c["exponent"],
+                                                    damping=c["damping"], n_points=c["n_points"]))
+        except InputError as exc:
+            raise ScenarioError(c["key"], str(exc)) from exc
+
+
+MODEL_HOOKS.append(_build)
