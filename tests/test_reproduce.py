@@ -21,3 +21,13 @@ def test_falling_plate_reproduction_short(tmp_path):
     red = d["reduction (seed basis)"]["max_0_0.1s"]
     assert pert < 1e-4 < red < 0.2
     assert json.loads((tmp_path / "summary.json").read_text())["runs"]["reduced"]["ndof"] == 33
+
+
+def test_net_reproduction_short(tmp_path):
+    from ancflex.reproduce.net import run as run_net
+    s = run_net(tmp_path, after_contact=0.03, progress=False, log=lambda *a: None)
+    a, b = s["cases"]["A"], s["cases"]["B"]
+    # the body starts 1 cm above the net at 8 m/s: first contact after ~1.25 ms
+    assert 0.001 < a["contact_time_s"] < 0.003 and 0.001 < b["contact_time_s"] < 0.003
+    assert a["max_net_deflection_m"] > 0.1 and b["max_net_deflection_m"] > 0.05
+    assert (tmp_path / "net_after_contact.png").stat().st_size > 0

@@ -14,7 +14,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 def test_net_impact_example_builds_and_the_ball_is_slowed_by_the_net(tmp_path):
     import tomllib
-    data = tomllib.loads((EXAMPLES / "net_impact_center.toml").read_text())
+    data = tomllib.loads((EXAMPLES / "net_impact.toml").read_text())
     data["dynamics"]["t_end"] = 0.06
     run = build_run(parse_scenario(data))
     m = run.model

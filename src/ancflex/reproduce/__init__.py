@@ -11,6 +11,8 @@ from collections.abc import Callable
 EXAMPLES: dict[str, tuple[str, str, str]] = {
     "falling-plate": ("ancflex.reproduce.falling_plate", "run",
                       "seed Fig. 2: a pinned plate falling under gravity, full (108 DOF) vs reduced (33 DOF)"),
+    "net": ("ancflex.reproduce.net", "run",
+            "seed Fig. 4: a body hits a corner-supported net at its centre (A) or an edge midpoint (B)"),
 }
 
 

@@ -31,4 +31,9 @@ def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | N
             cfg.snapshot_times = [s for s in cfg.snapshot_times if s <= t_end] or [0.0, t_end]
         if quick:
             cfg.context = False
-    fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
+    if name == "falling-plate":
+        fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
+    else:
+        if quick or t_end is not None:
+            raise click.UsageError(f"--quick and --t-end apply to falling-plate only")
+        fn(out or f"out/{name}", progress=progress, log=click.echo, scenario=scenario)
