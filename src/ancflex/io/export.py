@@ -12,13 +12,15 @@ VTU writer drops field data), so ParaView plays the series on the true time axis
   ``every``-th step as it is taken (``DIR/step_XXXX.vtu``, ``XXXX`` the step number);
 * :class:`EveryNth`, :class:`Tee` -- writer adaptors: keep every n-th step of a results
   writer (plus the last one and the steps at events), and fan one run out to several writers;
-* :class:`BufferedResultsWriter` -- the HDF5 results writer writing blocks of rows at its
-  flushes instead of one row per step (what ``ancflex run`` uses).
+* :data:`BufferedResultsWriter` -- compatibility alias of
+  :class:`~ancflex.io.results.ResultsWriter` (which now writes blocks of rows at its flushes).
+
+A :class:`VTKWriter` given a reduced model (:class:`~ancflex.reduction.ReducedModel`) draws
+the expanded full state ``T e`` of each step.
 """
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -96,11 +98,16 @@ def write_pvd(path, entries) -> Path:
 class VTKWriter:
     """Writer (``begin``, ``append``, ``add_event``, ``finish``) exporting every ``every``-th
     step to ``directory/step_XXXX.vtu`` and the last step at :meth:`finish`; keeps
-    ``directory/series.pvd`` up to date."""
+    ``directory/series.pvd`` up to date.  ``model`` may be a reduced model: the files then
+    show its full model at the expanded coordinates ``T e``."""
 
     def __init__(self, model, directory, *, every: int = 10, n: int = DEFAULT_SAMPLES):
         if int(every) < 1:
             raise ValueError(f"every must be >= 1, got {every}")
+        # a reduced model: draw its full model at the expanded states T e
+        self._expand = None
+        if hasattr(model, "expand") and hasattr(model, "model"):
+            self._expand, model = model.expand, model.model
         self.model, self.dir, self.every, self.n = model, Path(directory), int(every), int(n)
         self.files: list[tuple[float, Path]] = []
         self._i = 0
@@ -111,6 +118,8 @@ class VTKWriter:
         self._ref = self.model.reference_coordinates()
 
     def _write(self, i, t, q):
+        if self._expand is not None:
+            q = self._expand(np.asarray(q, dtype=float))
         f = write_vtu(self.dir / f"step_{i:04d}.vtu", self.model, q, t=t, n=self.n, reference=self._ref)
         self.files.append((t, f))
         if (len(self.files) - 1) % PVD_EVERY == 0:   # the first file, then every PVD_EVERY-th
@@ -195,70 +204,6 @@ class Tee:
             w.finish(**kw)
 
 
-
-class BufferedResultsWriter(ResultsWriter):
-    """A :class:`~ancflex.io.results.ResultsWriter` (same file layout, same flush policy) that
-    keeps the rows between two flushes in memory and writes them as one block per dataset.
-
-    ``ResultsWriter.append`` resizes and writes 13 datasets per step, about 4.6 ms per step
-    (more than a 108-coordinate generalized-alpha step, 2-3 ms); here that cost is paid once
-    per flush (every ``flush_every`` = 100 steps, ``flush_interval`` = 2 s, at every event and
-    at the end).  What a killed process keeps is unchanged: the steps up to the last flush.
-    """
-
-    def begin(self, ndof: int, *, metadata: dict | None = None) -> None:
-        self._rows: list[tuple] = []
-        super().begin(ndof, metadata=metadata)
-
-    def append(self, t: float, q, v, a, lam, *, constraint_residual: float = np.nan,
-               velocity_constraint_residual: float = np.nan, energy: float = np.nan,
-               h: float = np.nan, n_newton: int = 0) -> None:
-        self._file()
-        self._rows.append((float(t), np.array(q, dtype=float).reshape(-1),
-                           np.array(v, dtype=float).reshape(-1), np.array(a, dtype=float).reshape(-1),
-                           np.array(lam, dtype=float).reshape(-1), constraint_residual,
-                           velocity_constraint_residual, energy, h, int(n_newton)))
-        self.n += 1
-        self._since_flush += 1
-        if (self._since_flush >= self.flush_every
-                or time.monotonic() - self._last_flush >= self.flush_interval):
-            self.flush()
-
-    def _write_rows(self) -> None:
-        rows = getattr(self, "_rows", None)
-        if not rows or self._f is None:
-            return
-        f = self._f
-        i0 = f["t"].shape[0]
-        k = len(rows)
-        i1 = i0 + k
-        cols = list(zip(*rows))
-        f["t"].resize((i1,))
-        f["t"][i0:i1] = cols[0]
-        for name, block in (("q", cols[1]), ("v", cols[2]), ("a", cols[3])):
-            f[name].resize((i1, self.ndof))
-            f[name][i0:i1] = np.stack(block)
-        lam = cols[4]
-        ds = f["lam"]
-        width = max([ds.shape[1]] + [x.size for x in lam])
-        ds.resize((i1, width))
-        if width:
-            L = np.full((k, width), np.nan)
-            for r, x in enumerate(lam):
-                L[r, : x.size] = x
-            ds[i0:i1] = L
-        for name, block in (("n_active", [x.size for x in lam]), ("n_newton", cols[9]),
-                            ("constraint_residual", cols[5]),
-                            ("velocity_constraint_residual", cols[6]), ("energy", cols[7]),
-                            ("h", cols[8])):
-            f[name].resize((i1,))
-            f[name][i0:i1] = np.asarray(block)
-        self._rows = []
-
-    def flush(self) -> None:
-        self._write_rows()
-        super().flush()
-
-    def close(self) -> None:
-        self._write_rows()
-        super().close()
+#: Compatibility alias: the buffered writer (rows written in blocks at each flush, same layout
+#: and flush policy) is now :class:`ancflex.io.results.ResultsWriter` itself.
+BufferedResultsWriter = ResultsWriter

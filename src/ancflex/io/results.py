@@ -20,10 +20,26 @@ root attributes                           ``ndof``, metadata (method, h, rho_inf
                                           ``stats/<name>`` at the end; ``complete`` (bool)
 ========================================  =====================================================
 
-The file is flushed every ``flush_every`` steps or ``flush_interval`` seconds (whichever
-comes first) and always on :meth:`ResultsWriter.finish` / :meth:`ResultsWriter.close`, so a
-failed run keeps every step taken, and a crashed process (killed, out of memory) keeps every
-step up to the last flush.  :func:`read_results` returns the
+A reduced run written with ``ResultsWriter(path, reduced=red)`` (what ``ancflex run`` does for
+a scenario with a ``[reduction]`` table) has the same layout in **full** coordinates
+(``/q = T e``, ``/v``, ``/a`` expanded, ``ndof`` the full model's; event ``velocity_jump`` and
+``impulse`` expanded: ``T de`` and ``M T de``), plus:
+
+========================================  =====================================================
+root attributes ``reduced`` (True),       ``reduced_ndof``, ``full_ndof``
+``/reduced/q``, ``/v``, ``/a`` (n, nr)    the reduced coordinates ``e``, ``de``, ``dde``
+``/reduced/T_s_data, T_s_indices,         the scalar basis ``T_s`` (CSR, shape attribute
+T_s_indptr``                              ``T_s_shape``); ``T = T_s ⊗ I_dim`` (attr ``dim``)
+``/events/NNNN/velocity_jump_reduced``,   the event record in reduced coordinates
+``impulse_reduced``
+========================================  =====================================================
+
+The rows are kept in memory between flushes and written as one block per dataset (writing 13
+datasets per step cost about 4.6 ms, more than a 108-coordinate step).  The file is flushed
+every ``flush_every`` steps or ``flush_interval`` seconds (whichever comes first), at every
+event and always on :meth:`ResultsWriter.finish` / :meth:`ResultsWriter.close`, so a failed
+run keeps every step taken, and a crashed process (killed, out of memory) keeps every step up
+to the last flush.  :func:`read_results` returns the
 :class:`~ancflex.integrate.Solution`; a file without ``status`` (crashed run) is read with
 ``status = -1`` and ``message = 'incomplete file'``.
 """
@@ -66,6 +82,10 @@ class ResultsWriter:
         Seconds.
     compression : str, optional
         h5py compression filter for the array datasets (e.g. ``'gzip'``).
+    reduced : ReducedModel, optional
+        The run is of this reduced model: the states passed to :meth:`append` are reduced
+        coordinates; the file holds them expanded (full coordinates) and, under ``/reduced``,
+        as they are, with the basis.
 
     Use as ``simulate(..., writer=ResultsWriter(path))`` or ``writer=path``; or by hand::
 
@@ -76,9 +96,15 @@ class ResultsWriter:
     """
 
     def __init__(self, path, *, flush_every: int = FLUSH_EVERY,
-                 flush_interval: float = FLUSH_INTERVAL, compression: str | None = None):
+                 flush_interval: float = FLUSH_INTERVAL, compression: str | None = None,
+                 reduced=None):
         if int(flush_every) < 1:
             raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        if reduced is not None and not (hasattr(reduced, "expand") and hasattr(reduced, "model")):
+            raise TypeError("reduced must be a ReducedModel (with expand() and .model), got "
+                            f"{type(reduced).__name__}")
+        self.reduced = reduced
+        self._rows: list[tuple] = []
         self.path = os.fspath(path)
         self.flush_every = int(flush_every)
         self.flush_interval = float(flush_interval)
@@ -99,9 +125,18 @@ class ResultsWriter:
 
     # -------------------------------------------------------------- writing
     def begin(self, ndof: int, *, metadata: dict | None = None) -> None:
-        """Create the file and the (empty) datasets."""
+        """Create the file and the (empty) datasets.
+
+        ``ndof`` is the size of the states passed to :meth:`append` (with ``reduced``: the
+        reduced model's ``ndof``; the file's ``ndof`` is then the full model's)."""
+        self._rows = []
+        self._row_ndof = int(ndof)
+        red = self.reduced
+        if red is not None and int(ndof) != red.ndof:
+            raise ValueError(f"ResultsWriter: the reduced model has {red.ndof} coordinates, the "
+                             f"run {ndof}")
         self._f = f = h5py.File(self.path, "w")
-        self.ndof = int(ndof)
+        self.ndof = int(ndof) if red is None else int(red.model.ndof)
         f.attrs["ndof"] = self.ndof
         f.attrs["complete"] = False
         f.attrs["format"] = "ancflex-results-1"
@@ -122,39 +157,83 @@ class ResultsWriter:
             f.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,),
                              dtype="f8", fillvalue=np.nan)
         f.create_group("events")
+        if red is not None:
+            f.attrs["reduced"] = True
+            f.attrs["reduced_ndof"] = red.ndof
+            f.attrs["full_ndof"] = red.model.ndof
+            g = f.create_group("reduced")
+            g.attrs["dim"] = red.dim
+            g.attrs["description"] = ("q, v, a of the root are T e, T de, T dde (full "
+                                      "coordinates); here the reduced e, de, dde; T = T_s (x) I_dim")
+            for name in ("q", "v", "a"):
+                g.create_dataset(name, shape=(0, red.ndof), maxshape=(None, red.ndof),
+                                 chunks=(CHUNK_ROWS, max(red.ndof, 1)), dtype="f8", **kw)
+            Ts = red.T_s
+            g.create_dataset("T_s_data", data=np.asarray(Ts.data, dtype=float))
+            g.create_dataset("T_s_indices", data=np.asarray(Ts.indices, dtype=np.int64))
+            g.create_dataset("T_s_indptr", data=np.asarray(Ts.indptr, dtype=np.int64))
+            g.attrs["T_s_shape"] = np.asarray(Ts.shape, dtype=np.int64)
         f.flush()
 
     def append(self, t: float, q, v, a, lam, *, constraint_residual: float = np.nan,
                velocity_constraint_residual: float = np.nan, energy: float = np.nan,
-               h: float = np.nan, n_newton: int = 0) -> None:
-        """Append one step."""
-        f = self._file()
-        i = self.n
-        lam = np.asarray(lam, dtype=float).reshape(-1)
-        f["t"].resize((i + 1,))
-        f["t"][i] = t
+               h: float = np.nan, n_newton: int = 0, **_ignored) -> None:
+        """Append one step (kept in memory until the next flush; with ``reduced``, ``q, v, a``
+        are reduced coordinates, expanded at the flush).  Other keywords are ignored."""
+        self._file()
+        row = []
         for name, x in (("q", q), ("v", v), ("a", a)):
-            ds = f[name]
-            ds.resize((i + 1, self.ndof))
-            ds[i] = np.asarray(x, dtype=float).reshape(-1)
-        ds = f["lam"]
-        width = max(ds.shape[1], lam.size)
-        ds.resize((i + 1, width))
-        row = np.full(width, np.nan)
-        row[: lam.size] = lam
-        if width:
-            ds[i] = row
-        for name, x in (("n_active", lam.size), ("n_newton", n_newton),
-                        ("constraint_residual", constraint_residual),
-                        ("velocity_constraint_residual", velocity_constraint_residual),
-                        ("energy", energy), ("h", h)):
-            f[name].resize((i + 1,))
-            f[name][i] = x
+            x = np.array(x, dtype=float).reshape(-1)
+            if x.size != self._row_ndof:
+                raise ValueError(f"ResultsWriter.append: {name} has {x.size} entries, expected "
+                                 f"{self._row_ndof}")
+            row.append(x)
+        self._rows.append((float(t), *row, np.array(lam, dtype=float).reshape(-1),
+                           constraint_residual, velocity_constraint_residual, energy, h,
+                           int(n_newton)))
         self.n += 1
         self._since_flush += 1
         if (self._since_flush >= self.flush_every
                 or time.monotonic() - self._last_flush >= self.flush_interval):
             self.flush()
+
+    def _write_rows(self) -> None:
+        """Write the buffered rows as one block per dataset."""
+        rows = self._rows
+        if not rows or self._f is None:
+            return
+        f = self._f
+        i0 = f["t"].shape[0]
+        k = len(rows)
+        i1 = i0 + k
+        cols = list(zip(*rows))
+        f["t"].resize((i1,))
+        f["t"][i0:i1] = cols[0]
+        for name, block in (("q", cols[1]), ("v", cols[2]), ("a", cols[3])):
+            X = np.stack(block)
+            if self.reduced is not None:
+                ds = f[f"reduced/{name}"]
+                ds.resize((i1, self._row_ndof))
+                ds[i0:i1] = X
+                X = self.reduced.expand(X)
+            f[name].resize((i1, self.ndof))
+            f[name][i0:i1] = X
+        lam = cols[4]
+        ds = f["lam"]
+        width = max([ds.shape[1]] + [x.size for x in lam])
+        ds.resize((i1, width))
+        if width:
+            L = np.full((k, width), np.nan)
+            for r, x in enumerate(lam):
+                L[r, : x.size] = x
+            ds[i0:i1] = L
+        for name, block in (("n_active", [x.size for x in lam]), ("n_newton", cols[9]),
+                            ("constraint_residual", cols[5]),
+                            ("velocity_constraint_residual", cols[6]), ("energy", cols[7]),
+                            ("h", cols[8])):
+            f[name].resize((i1,))
+            f[name][i0:i1] = np.asarray(block)
+        self._rows = []
 
     def add_event(self, rec) -> None:
         """Store one :class:`~ancflex.integrate.EventRecord`."""
@@ -163,8 +242,15 @@ class ResultsWriter:
         for k in ("name", "kind", "index", "t", "g", "n_constraints_before",
                   "n_constraints_after", "terminal"):
             g.attrs[k] = getattr(rec, k)
+        red = self.reduced
         for k in ("velocity_jump", "impulse", "multiplier_impulse"):
-            g.create_dataset(k, data=np.asarray(getattr(rec, k), dtype=float))
+            x = np.asarray(getattr(rec, k), dtype=float)
+            if red is not None and k != "multiplier_impulse":
+                g.create_dataset(k + "_reduced", data=x)
+                dv = red.expand(np.asarray(rec.velocity_jump, dtype=float))
+                # full coordinates: the velocity jump T de and the momentum jump M T de
+                x = dv if k == "velocity_jump" else np.asarray(red.model.mass() @ dv).reshape(-1)
+            g.create_dataset(k, data=x)
         self.n_events += 1
         self.flush()
 
@@ -180,12 +266,15 @@ class ResultsWriter:
         self.flush()
 
     def flush(self) -> None:
+        """Write the buffered steps and flush the file."""
+        self._write_rows()
         if self._f is not None:
             self._f.flush()
         self._since_flush = 0
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
+        self._write_rows()
         if self._f is not None:
             self._f.flush()
             self._f.close()
@@ -203,15 +292,26 @@ def read_metadata(path) -> dict:
         return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
 
 
-def read_results(path):
+def read_results(path, coordinates: str = "full"):
     """Read a results file written by :class:`ResultsWriter` into a
-    :class:`~ancflex.integrate.Solution` (``stats`` from the ``stats/...`` attributes)."""
+    :class:`~ancflex.integrate.Solution` (``stats`` from the ``stats/...`` attributes).
+
+    ``coordinates="reduced"`` returns, for a file of a reduced run, the reduced coordinates
+    ``e, de, dde`` as ``q, v, a`` (events stay in full coordinates); the default is the full
+    coordinates, for every file."""
     from ..integrate.base import Solution
     from ..integrate.events import EventRecord
 
+    if coordinates not in ("full", "reduced"):
+        raise ValueError(f"coordinates must be 'full' or 'reduced', got {coordinates!r}")
     with h5py.File(path, "r") as f:
         n = f["t"].shape[0]
         arrays = {k: f[k][:n] for k in ("t", "q", "v", "a", "n_active", "n_newton", *_SCALARS)}
+        if coordinates == "reduced":
+            if "reduced" not in f:
+                raise ValueError(f"{path} is not the results file of a reduced run")
+            for k in ("q", "v", "a"):
+                arrays[k] = f["reduced"][k][:n]
         lam = f["lam"][:n]
         events = []
         for key in sorted(f["events"]):
