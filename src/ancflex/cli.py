@@ -37,14 +37,22 @@ def main() -> None:
 @click.argument("scenario", type=click.Path(dir_okay=False))
 def check(scenario: str) -> None:
     """Validate SCENARIO and print a summary of the model it builds."""
-    from .scenarios import build_model, build_run, load_scenario
+    from .scenarios import build_model, build_run, build_system, load_scenario
+    from .scenarios.reduction import describe
     sc = load_scenario(scenario)
     # with a [dynamics] table, also build latches, drives, drag and their events
-    model = build_run(sc).model if sc.sections.get("dynamics") else build_model(sc)
+    if sc.sections.get("dynamics"):
+        r = build_run(sc)
+        model, system = r.model, r.system
+    else:
+        model = build_model(sc)
+        system = build_system(sc, model)
     model.finalize()
     click.echo(f"{sc.name}: {len(sc.bodies)} bodies, {model.ndof} coordinates, "
                f"{model.n_constraints()} constraint equations, "
                f"{sum(g.family.nel for g in model.groups)} elements: OK")
+    if system is not model:
+        click.echo(f"reduced model: {describe(system)}: OK")
 
 
 @main.command()
@@ -54,20 +62,29 @@ def check(scenario: str) -> None:
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Write modes.json and modes.h5 here.")
 def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) -> None:
     """Linear modal analysis about the reference state."""
-    from .scenarios import build_model, load_scenario
+    from .scenarios import build_model, build_system, load_scenario
+    from .scenarios.reduction import describe
     from .solvers import modal_analysis
+    from .solvers.modal import ModalResult
     sc = load_scenario(scenario)
     model = build_model(sc)
-    res = modal_analysis(model, n_modes or sc.modal["n_modes"])
+    system = build_system(sc, model)
+    res = modal_analysis(system, n_modes or sc.modal["n_modes"])
+    extra = {}
+    if system is not model:     # mode shapes and state in full coordinates
+        res = ModalResult(res.omega, system.expand(res.modes.T).T, system.expand(res.q))
+        extra = {"reduced_ndof": system.ndof}
     if out:
         d = Path(out)
         d.mkdir(parents=True, exist_ok=True)
         res.save(d / "modes.json")
         res.save(d / "modes.h5")
     if as_json:
-        click.echo(json.dumps({"scenario": sc.name, "ndof": model.ndof, **res.to_dict()}, indent=1))
+        click.echo(json.dumps({"scenario": sc.name, "ndof": model.ndof, **extra, **res.to_dict()},
+                              indent=1))
     else:
-        click.echo(f"{sc.name}: {model.ndof} coordinates")
+        click.echo(f"{sc.name}: {model.ndof} coordinates"
+                   + (f"; reduced model: {describe(system)}" if extra else ""))
         click.echo(f"{'mode':>4} {'f [Hz]':>14} {'omega [rad/s]':>14}")
         for i, (f, w) in enumerate(zip(res.frequencies, res.omega), 1):
             click.echo(f"{i:>4} {f:14.6g} {w:14.6g}")
@@ -79,11 +96,18 @@ def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) ->
               help="Directory for static.json and static.h5 (default: no files).")
 def static(scenario: str, out: str | None) -> None:
     """Nonlinear static equilibrium (Newton with load steps)."""
-    from .scenarios import build_model, load_scenario
+    import dataclasses
+
+    from .scenarios import build_model, build_system, load_scenario
+    from .scenarios.reduction import describe
     from .solvers import solve_static
     sc = load_scenario(scenario)
     model = build_model(sc)
-    res = solve_static(model, n_steps=sc.static["n_steps"], tol=sc.static["tol"])
+    system = build_system(sc, model)
+    res = solve_static(system, n_steps=sc.static["n_steps"], tol=sc.static["tol"])
+    if system is not model:     # the load path in full coordinates
+        click.echo(f"{sc.name}: {model.ndof} coordinates; reduced model: {describe(system)}")
+        res = dataclasses.replace(res, q=system.expand(res.q))
     q0, _ = model.initial_state()
     disp = model.node_positions(res.q_final) - model.node_positions(q0)
     k = int(np.argmax(np.linalg.norm(disp, axis=1)))
@@ -110,10 +134,14 @@ def static(scenario: str, out: str | None) -> None:
 def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None) -> None:
     """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
     from .integrate import simulate
-    from .io.export import BufferedResultsWriter, EveryNth, Tee, VTKWriter
+    from .io.export import EveryNth, Tee, VTKWriter
+    from .io.results import ResultsWriter
     from .scenarios import build_run, load_scenario
+    from .scenarios.reduction import describe
     sc = load_scenario(scenario)
     r = build_run(sc)
+    system = r.system          # the reduced model with a [reduction] table, else r.model
+    reduced = system is not r.model
     d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
     d.mkdir(parents=True, exist_ok=True)
     n_nominal = (r.t_span[1] - r.t_span[0]) / r.h
@@ -123,20 +151,25 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
         raise click.BadParameter("must be >= 0", param_hint="--vtk-every")
     if progress is None:
         progress = r.progress and sys.stderr.isatty()
-    h5 = BufferedResultsWriter(d / "results.h5")
+    # results.h5 in full coordinates (reduced ones under /reduced); VTK of the full state
+    h5 = ResultsWriter(d / "results.h5", reduced=system if reduced else None)
     writer = Tee(h5 if r.output == 1 else EveryNth(h5, r.output),
-                 VTKWriter(r.model, d / "vtk", every=vtk_every) if vtk_every else None)
+                 VTKWriter(system, d / "vtk", every=vtk_every) if vtk_every else None)
     click.echo(f"{sc.name}: {r.model.ndof} coordinates, {r.model.n_constraints()} constraint "
                f"equations, t = {r.t_span[0]:g} .. {r.t_span[1]:g} s, h = {r.h:g} s "
                f"(about {n_nominal:.0f} steps), rho_inf = {r.options['rho_inf']:g}")
+    if reduced:
+        click.echo(f"reduced model: {describe(system)}")
+    meta = {"scenario": str(scenario), "name": sc.name}
+    if reduced:
+        meta["reduction"] = describe(system)
     try:
-        sol = simulate(r.model, r.t_span, r.h, events=r.events, writer=writer, progress=progress,
-                       throw=False, metadata={"scenario": str(scenario), "name": sc.name},
-                       **r.options)
+        sol = simulate(system, r.t_span, r.h, events=r.events, writer=writer, progress=progress,
+                       throw=False, metadata=meta, **r.options)
     finally:
         h5.close()
     st = sol.stats
-    M = r.model.mass()
+    M = system.mass()
     kinetic = 0.5 * np.einsum("ij,ij->i", sol.v, (M @ sol.v.T).T)
     scale = max(float(np.max(kinetic)), 1e-300)
     click.echo(f"steps {st['n_steps']} (rejected {st['n_rejected']}, smallest step "
@@ -153,6 +186,10 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
     for ev in sol.events:
         click.echo(f"  {ev.name}: t = {ev.t:.9g} s ({ev.kind}), constraints "
                    f"{ev.n_constraints_before} -> {ev.n_constraints_after}")
+    if reduced:
+        click.echo(f"DOF: full model {r.model.ndof}, reduced model {system.ndof} "
+                   f"(results.h5 holds the expanded full coordinates, the reduced ones under "
+                   f"/reduced)")
     click.echo(f"wrote {d / 'results.h5'} ({h5.n} steps)"
                + (f" and {len(writer.writers[-1].files)} VTK files in {d / 'vtk'}" if vtk_every else ""))
     if not sol.success:

@@ -13,6 +13,7 @@ and for a time integration (:mod:`ancflex.scenarios.dynamics`)::
 """
 from .loader import Scenario, build_model, load_scenario
 from .dynamics import Run, build_run   # registers [dynamics], [damping], [[latches]], ...
+from .reduction import build_system   # registers [reduction]
 
 __all__ = ["Run", "Scenario", "build_model", "build_run", "load_scenario"]
 from . import bodies_lines  # noqa: E402,F401  registers the cable, beam3d and net body types

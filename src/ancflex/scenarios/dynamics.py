@@ -247,8 +247,10 @@ class SmoothRamp:
 class Run:
     """What :func:`build_run` returns: everything ``simulate`` needs.
 
-    ``simulate(run.model, run.t_span, run.h, events=run.events, **run.options)``;
-    ``output`` (write every n-th step) and ``progress`` are for the driver.
+    ``simulate(run.system, run.t_span, run.h, events=run.events, **run.options)``;
+    ``output`` (write every n-th step) and ``progress`` are for the driver.  ``system`` is
+    the reduced model when the scenario has a ``[reduction]`` table (then ``events`` are
+    written for its reduced states), else ``model`` itself.
     """
 
     model: Model
@@ -260,6 +262,11 @@ class Run:
     progress: bool = True
     latches: dict = field(default_factory=dict)
     drives: dict = field(default_factory=dict)
+    system: Any = None
+
+    def __post_init__(self):
+        if self.system is None:
+            self.system = self.model
 
 
 def _body(model: Model, name, key: str):
@@ -379,8 +386,13 @@ def build_run(sc: Scenario) -> Run:
                                                        drives, dyn["t0"]))
     options = {k: dyn[k] for k in ("rho_inf", "newton", "rtol", "atol", "maxiter", "min_step",
                                    "linear_solver", "start")}
+    from .reduction import build_system, reduced_event   # [reduction]: the reduced model
+    system = build_system(sc, model)
+    if system is not model:
+        events = [reduced_event(ev, system) for ev in events]
     return Run(model, (dyn["t0"], dyn["t_end"]), dyn["h"], events, options,
-               output=dyn["output"], progress=dyn["progress"], latches=latches, drives=drives)
+               output=dyn["output"], progress=dyn["progress"], latches=latches, drives=drives,
+               system=system)
 
 
 def _initial_velocities(model: Model, entries: list[dict], drives: dict, t0: float) -> np.ndarray:
