@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from ancflex.cli import main
 from ancflex.errors import ScenarioError
 from ancflex.integrate import simulate
-from ancflex.io import read_metadata, read_results
+from ancflex.io import ResultsWriter, read_metadata, read_results
 from ancflex.reduction import ReducedModel, ReducedTensorForce
 from ancflex.scenarios import build_model, build_run, build_system, load_scenario
 
@@ -123,6 +123,10 @@ def test_all_modes_reduced_run_equals_the_full_run(tmp_path):
     assert np.abs(q["red"] - q["full"]).max() < 1e-9
 
 
+def c_dofs(run):
+    return run.model.dofs(run.model.bodies["plate"].node_set("corner_11"), ("r",))
+
+
 def test_latch_state_event_in_a_reduced_run(tmp_path):
     """A free plate caught by a latch: the event sees expanded states (rigid fall is exact)."""
     text = """
@@ -157,14 +161,24 @@ tensors = false
 """
     run = build_run(load_scenario(write(tmp_path, text)))
     assert run.system.ndof == 12 + 2 * 3          # default boundary: the latched node
-    sol = simulate(run.system, run.t_span, run.h, events=run.events, **run.options,
-                   writer=tmp_path / "r.h5", progress=False)
+    w = ResultsWriter(tmp_path / "r.h5", reduced=run.system)
+    try:
+        sol = simulate(run.system, run.t_span, run.h, events=run.events, **run.options,
+                       writer=w, progress=False)
+    finally:
+        w.close()
+    back = read_results(tmp_path / "r.h5")          # events in full coordinates
+    assert len(back.events) == 2 and back.q.shape[1] == run.model.ndof
+    jump = back.events[0].velocity_jump
+    np.testing.assert_allclose(jump, run.system.expand(sol.events[0].velocity_jump), atol=1e-14)
+    np.testing.assert_allclose(back.events[0].impulse, run.model.mass() @ jump, atol=1e-12)
+    assert np.abs(jump[c_dofs(run)]).max() > 0.1    # the caught corner stopped
     catch, release = sol.events
     t_exact = (0.5 + np.sqrt(0.25 + 0.2 * G)) / G
     assert abs(catch.t - t_exact) < 1e-6 and catch.n_constraints_after == 3
     assert release.n_constraints_after == 0
     held = (sol.t > catch.t) & (sol.t < release.t)
-    c = run.model.dofs(run.model.bodies["plate"].node_set("corner_11"), ("r",))
+    c = c_dofs(run)
     q = run.system.expand(sol.q)
     np.testing.assert_allclose(q[held][:, c], [[0.3 + 0.2 * t_exact, 0.3, -0.1]] * held.sum(),
                                atol=1e-8)
