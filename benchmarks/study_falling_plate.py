@@ -583,11 +583,14 @@ def timing_part(R, st, collect_serial, meshes, n_fine, T_fine, tensors, goal) ->
                       same_h_ratio=ref["wall"] / red["wall"],
                       same_h_ratio_with_setup=ref["wall"] / (red["wall"] + red["setup"]),
                       equal_accuracy_full=cheapest and cheapest["run"],
-                      equal_accuracy_ratio=(cheapest["wall"] / red["wall"]) if cheapest else None,
+                      equal_accuracy_reduced=best_red and best_red["run"],
+                      equal_accuracy_ratio=(cheapest["wall"] / best_red["wall"])
+                      if cheapest and best_red else None,
                       profile_full=profile(Config(n), None, None, min(0.05, T_fine), tensors),
                       profile_red=profile(Config(n), sp_n, snaps, min(0.05, T_fine), tensors))
         if best_red is not None:
             out[m]["best_reduced_run"] = best_red["run"]
+        out[m]["loadavg"] = os.getloadavg()
         st.add("timing", out)
         print(f"\nPart 4, mesh {m}, 0-{T_fine:g} s, basis '{chosen}' trained on {train}")
         print(f"  {'run':<40} {'DOF':>4} {'setup[s]':>8} {'wall[s]':>8} {'steps':>6} {'Newton':>6}"
@@ -599,8 +602,10 @@ def timing_part(R, st, collect_serial, meshes, n_fine, T_fine, tensors, goal) ->
         print(f"  same step h={H:g}: full/reduced wall = {o['same_h_ratio']:.2f} "
               f"({o['same_h_ratio_with_setup']:.2f} with setup)")
         if cheapest:
-            print(f"  equal accuracy (<= {fmt(e_red).strip()}): cheapest full = {cheapest['run']} "
-                  f"{cheapest['wall']:.2f} s -> ratio {o['equal_accuracy_ratio']:.2f}")
+            print(f"  equal accuracy (error <= {fmt(e_red).strip()}): cheapest full = "
+                  f"{cheapest['run']} {cheapest['wall']:.2f} s, cheapest reduced = "
+                  f"{best_red['run']} {best_red['wall']:.2f} s -> full/reduced "
+                  f"{o['equal_accuracy_ratio']:.2f} (the full run is the more accurate one)")
         for which in ("profile_full", "profile_red"):
             p = o[which]
             print(f"  where the time goes ({which[8:]}, {p['T']:g} s, total {p['total']:.2f} s): "
@@ -745,18 +750,20 @@ def figures(R, st, meshes, n_fine, T, goal, ctx):
             for r in seed:
                 ax.annotate(r["basis"].split(",")[1].split()[0], (r[xkey], r["errors"]["corners"]["0.5"]),
                             fontsize=7, xytext=(3, 3), textcoords="offset points")
-            marks = {"corner": ("s", "C0"), "LoadRitz": ("^", "C1"), "Modal": ("v", "C2"),
+            marks = {"ORACLE": ("x", "0.4"), "corner": ("s", "C0"), "LoadRitz": ("^", "C1"), "Modal": ("v", "C2"),
                      "Tangent": ("D", "C3"), "POD": ("P", "C4")}
             done = set()
             for r in rows:
                 for key, (mk, c) in marks.items():
                     if key in r["basis"]:
-                        lab = {"corner": "more boundary nodes", "LoadRitz": "+ LoadRitz",
+                        lab = {"ORACLE": "oracle: POD of the judged run (not allowed)",
+                               "corner": "more boundary nodes", "LoadRitz": "+ LoadRitz",
                                "Modal": "+ modal derivatives", "Tangent": "+ tangent modes",
                                "POD": "+ POD of other runs"}[key]
                         ax.plot(r[xkey], max(r["errors"]["corners"]["0.5"], 1e-6), mk, color=c,
                                 label=None if key in done else lab, ms=7)
                         done.add(key)
+                        break
             ax.plot([r[xkey] for r in grows], [r["errors"]["corners"]["0.5"] for r in grows], "*",
                     color="C5", ms=11, label="goal candidates (<= 60 DOF)")
             full = tab[m][0]
@@ -766,7 +773,7 @@ def figures(R, st, meshes, n_fine, T, goal, ctx):
                 ax.axvline(GOAL_DOF, color="gray", ls=":", label=f"{GOAL_DOF} DOF")
             ax.axhline(GOAL_ERR, color="r", ls="--", label="goal: 2 % of 0.3 m")
             ax.set_yscale("log")
-            ax.set_xlabel("reduced DOF" if xkey == "ndof" else "wall time of the 0-1 s run [s]")
+            ax.set_xlabel("reduced DOF" if xkey == "ndof" else f"wall time of the 0-{T:g} s run [s]")
             ax.set_ylabel("max corner error over 0-0.5 s / 0.3 m")
             ax.set_title(f"{m} mesh ({full['ndof']} DOF full)")
             ax.grid(True, which="both", alpha=0.3)
