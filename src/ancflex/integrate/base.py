@@ -598,7 +598,8 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
     own_writer = False
     if isinstance(writer, (str, os.PathLike)):
         from ..io.results import ResultsWriter
-        writer = ResultsWriter(writer)
+        # a reduced model writes full coordinates (and its own in /reduced)
+        writer = ResultsWriter(writer, reduced=system if hasattr(system, "expand") else None)
         own_writer = True
 
     limiter = None
