@@ -24,7 +24,6 @@ extension, ``~ P/EA`` relative.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
@@ -88,9 +87,15 @@ def ancflex_solve(nel: int, P: float, mean: bool = False):
 
 def exudyn_solve(nel: int, P: float):
     import exudyn as exu
-    from exudyn.itemInterface import (CoordinateConstraint, LoadForceVector, MarkerNodeCoordinate,
-                                      MarkerNodePosition, NodePoint2DSlope1, NodePointGround,
-                                      ObjectANCFCable2D)
+    from exudyn.itemInterface import (
+        CoordinateConstraint,
+        LoadForceVector,
+        MarkerNodeCoordinate,
+        MarkerNodePosition,
+        NodePoint2DSlope1,
+        NodePointGround,
+        ObjectANCFCable2D,
+    )
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     h = L / nel

@@ -73,9 +73,15 @@ def ancflex_run(nel: int, newton: str):
 
 def exudyn_run(nel: int, solver: str):
     import exudyn as exu
-    from exudyn.itemInterface import (CoordinateConstraint, LoadMassProportional, MarkerBodyMass,
-                                      MarkerNodeCoordinate, NodePoint2DSlope1, NodePointGround,
-                                      ObjectANCFCable2D)
+    from exudyn.itemInterface import (
+        CoordinateConstraint,
+        LoadMassProportional,
+        MarkerBodyMass,
+        MarkerNodeCoordinate,
+        NodePoint2DSlope1,
+        NodePointGround,
+        ObjectANCFCable2D,
+    )
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
     le = L / nel
@@ -141,8 +147,8 @@ def main() -> None:
         ex = [best(lambda s=s: exudyn_run(nel, s), args.repeat)
               for s in (("dense", "sparse") if nel <= 128 else ("sparse",))]
         exb = min(ex, key=lambda r: r["t"])
-        rows = [(f"ancflex full Newton", best(lambda: ancflex_run(nel, "full"), args.repeat)),
-                (f"ancflex modified Newton", best(lambda: ancflex_run(nel, "modified"), args.repeat))]
+        rows = [("ancflex full Newton", best(lambda: ancflex_run(nel, "full"), args.repeat)),
+                ("ancflex modified Newton", best(lambda: ancflex_run(nel, "modified"), args.repeat))]
         rows += [(f"Exudyn ({r['solver']})", r) for r in ex]
         for name, r in rows:
             ratio = f"{r['t'] / exb['t']:6.2f}" if name.startswith("ancflex") else "      "

@@ -34,7 +34,7 @@ import sys
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -178,7 +178,7 @@ def run(cfg: Config, T: float, h: float = H, basis: dict | None = None, snapshot
         full_q = red.expand
     else:
         P = sol.q[:, idx]
-        full_q = lambda q: q  # noqa: E731
+        full_q = lambda q: q
     out = dict(label=cfg.label(), cfg=asdict(cfg), T=T, h=h, t=sol.t, P=P.reshape(-1, 4, 3),
                ndof=int(system.ndof), wall=float(sol.stats["wall_time"]), setup=setup,
                success=bool(sol.success), message=sol.message, tensors=tens,
@@ -311,7 +311,7 @@ def basis_catalogue(n: int, train_keys: list[str]) -> list[tuple[str, dict]]:
 def goal_candidates(train: dict[str, list[str]]) -> list[tuple[str, dict]]:
     """Bases of at most 60 DOF trained only on other runs."""
     allk = train["all"]
-    pod = lambda k, keys=allk: ("pod", {"n_vectors": k, "train": keys})  # noqa: E731
+    pod = lambda k, keys=allk: ("pod", {"n_vectors": k, "train": keys})
     return [
         ("2 corners + 3 modes + POD 9 (all other runs)", seed_basis(3, enrich=[pod(9)])),
         ("2 corners + 0 modes + POD 12 (all other runs)", seed_basis(0, enrich=[pod(12)])),

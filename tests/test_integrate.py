@@ -11,8 +11,13 @@ import scipy.sparse as sp
 from scipy.special import ellipj, ellipk
 
 from ancflex.errors import AncflexWarning, ConvergenceError, InputError
-from ancflex.integrate import (GeneralizedAlpha, StateEvent, TimeEvent, chung_hulbert_parameters,
-                               simulate)
+from ancflex.integrate import (
+    GeneralizedAlpha,
+    StateEvent,
+    TimeEvent,
+    chung_hulbert_parameters,
+    simulate,
+)
 from ancflex.io.results import read_results
 from ancflex.system import MechanicalSystem
 

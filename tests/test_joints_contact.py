@@ -22,7 +22,7 @@ def fd_check(fn, x, J, rng, eps=1e-7, n=12):
 def test_free_rigid_body_conserves_energy_and_angular_momentum():
     m = Model(3)
     Ib = np.diag([2.0, 3.0, 4.0])
-    body = m.add_rigid_body(2.0, Ib, [0.0, 0.0, 0.0])
+    m.add_rigid_body(2.0, Ib, [0.0, 0.0, 0.0])
     w = np.array([0.3, 2.0, 0.5])                 # body rates (= space rates at t = 0)
     V = np.zeros((4, 3))
     V[1:] = np.cross(w, np.eye(3))                # de_k/dt = w x e_k

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ancflex import Material, Model, modal_analysis, rectangular_plate, solve_static
+from ancflex import Material, Model, rectangular_plate, solve_static
 from ancflex.elements.plate import Plate
 from ancflex.errors import InputError
 

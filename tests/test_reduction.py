@@ -12,8 +12,14 @@ import ancflex
 from ancflex.constraints.base import Constraint
 from ancflex.errors import InputError, SingularSystemError
 from ancflex.mesh.base import ElementBlock, Mesh
-from ancflex.reduction import (POD, LoadRitz, ModalDerivatives, ProjectionWarning, TangentModes,
-                               reduce)
+from ancflex.reduction import (
+    POD,
+    LoadRitz,
+    ModalDerivatives,
+    ProjectionWarning,
+    TangentModes,
+    reduce,
+)
 from ancflex.solvers import modal_analysis, solve_static
 
 from .conftest import random_rotation

@@ -1,8 +1,6 @@
 """The falling-plate reproduction runs end to end (shortened) and reports honestly."""
 import json
 
-import numpy as np
-
 from ancflex.reproduce.falling_plate import FallingPlate, run
 
 

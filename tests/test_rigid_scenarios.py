@@ -6,7 +6,7 @@ import pytest
 
 from ancflex.errors import ScenarioError
 from ancflex.integrate import simulate
-from ancflex.scenarios import build_run, load_scenario
+from ancflex.scenarios import build_run
 from ancflex.scenarios.loader import parse_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

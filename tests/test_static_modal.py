@@ -2,8 +2,14 @@
 import numpy as np
 import pytest
 
-from ancflex import ConvergenceError, Material, Model, modal_analysis, rectangular_plate, solve_static
-from ancflex.errors import SingularSystemError
+from ancflex import (
+    ConvergenceError,
+    Material,
+    Model,
+    modal_analysis,
+    rectangular_plate,
+    solve_static,
+)
 
 E, NU, RHO, H, A = 2.0e11, 0.3, 7800.0, 0.01, 1.0
 D = E * H**3 / (12 * (1 - NU**2))

@@ -11,6 +11,15 @@ from .solvers import modal_analysis, solve_static
 __version__ = "0.1.0"
 
 __all__ = [
-    "AncflexError", "ConvergenceError", "InputError", "ScenarioError", "SingularSystemError",
-    "Material", "Model", "Body", "rectangular_plate", "modal_analysis", "solve_static",
+    "AncflexError",
+    "Body",
+    "ConvergenceError",
+    "InputError",
+    "Material",
+    "Model",
+    "ScenarioError",
+    "SingularSystemError",
+    "modal_analysis",
+    "rectangular_plate",
+    "solve_static",
 ]

@@ -38,7 +38,7 @@ class Load:
 
     def tangent(self, t: float, q: np.ndarray):
         """``dQ/dq`` or ``None`` when the load does not depend on q."""
-        return None
+        return
 
     def potential(self, q: np.ndarray, q0: np.ndarray) -> float:
         """Potential ``-F·(q - q0)`` of a constant load (amplitude 1)."""

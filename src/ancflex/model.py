@@ -71,7 +71,7 @@ class Body:
     """A flexible body added from a mesh: its nodes (global ids) and named node sets."""
 
     name: str
-    model: "Model"
+    model: Model
     nodes: np.ndarray
     node_sets: dict[str, np.ndarray] = field(default_factory=dict)
     groups: list[int] = field(default_factory=list)
@@ -244,11 +244,15 @@ class Model:
             x = ref[self.scalar_index(int(node), kind)]
             s = Rb.T @ (x - rb) if kind == "r" else Rb.T @ x
             for i in range(3):
-                rows.append(row); cols.append(self.scalar_index(int(node), kind) * 3 + i); vals.append(1.0)
+                entries = [(self.scalar_index(int(node), kind) * 3 + i, 1.0)]
                 if kind == "r":
-                    rows.append(row); cols.append(self.scalar_index(bnode, "r") * 3 + i); vals.append(-1.0)
-                for k, kk in enumerate(("r_x", "r_y", "r_z")):
-                    rows.append(row); cols.append(self.scalar_index(bnode, kk) * 3 + i); vals.append(-s[k])
+                    entries.append((self.scalar_index(bnode, "r") * 3 + i, -1.0))
+                entries += [(self.scalar_index(bnode, kk) * 3 + i, -s[k])
+                            for k, kk in enumerate(("r_x", "r_y", "r_z"))]
+                for col, val in entries:
+                    rows.append(row)
+                    cols.append(col)
+                    vals.append(val)
                 row += 1
         A = sp.csr_array((vals, (rows, cols)), shape=(row, self.ndof))
         return self.add_constraint(LinearConstraint(A, np.zeros(row), name=name or f"attach {node}"))

@@ -47,7 +47,7 @@ class Constraint(ABC):
 
     def force_jacobian(self, t: float, q: np.ndarray, lam: np.ndarray, ndof: int):
         """``d(C_q^T lam)/dq`` (None for constraints linear in q)."""
-        return None
+        return
 
 
 class CoordinateConstraint(Constraint):

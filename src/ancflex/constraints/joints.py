@@ -101,13 +101,11 @@ class Latch(CoordinateConstraint):
         """An event action ``action(t, q, v)`` that engages this latch."""
         def action(t, q, v):
             self.engage(q)
-            return None
         return action
 
     def release_action(self) -> Callable:
         def action(t, q, v):
             self.release()
-            return None
         return action
 
 
@@ -150,7 +148,9 @@ class RigidFrame(Constraint):
         for r, (i, j) in enumerate(self._PAIRS):
             for k in range(3):
                 if i == j:
-                    rows.append(self.E[i, k]); cols.append(self.E[i, k]); vals.append(2.0 * lam[r])
+                    rows.append(self.E[i, k])
+                    cols.append(self.E[i, k])
+                    vals.append(2.0 * lam[r])
                 else:
                     rows += [self.E[i, k], self.E[j, k]]
                     cols += [self.E[j, k], self.E[i, k]]

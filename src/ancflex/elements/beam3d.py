@@ -57,10 +57,17 @@ from ..errors import DimensionError, InputError
 from ..materials import Material
 from ._hermite import gauss_legendre, hermite
 from .base import ElementFamily
-from .cable import (DEFAULT_QUADRATURE, Section, _check_lengths, _check_material, _check_X0,
-                    _check_quadrature, _straight_line)
+from .cable import (
+    DEFAULT_QUADRATURE,
+    Section,
+    _check_lengths,
+    _check_material,
+    _check_quadrature,
+    _check_X0,
+    _straight_line,
+)
 
-__all__ = ["Beam3D", "bending_torsion_weights", "Section"]
+__all__ = ["Beam3D", "Section", "bending_torsion_weights"]
 
 _CONSTANT_QUADRATURE = 4
 _HERM = [0, 1, 4, 5]   # shape indices of r0, r0_x, r1, r1_x
@@ -199,13 +206,13 @@ class Beam3D(ElementFamily):
 
     # ---- convenience constructors ----------------------------------------------------
     @classmethod
-    def from_block(cls, X0, size, material: Material, *, section: Section, **kw) -> "Beam3D":
+    def from_block(cls, X0, size, material: Material, *, section: Section, **kw) -> Beam3D:
         """Build from a mesh block (``ancflex.model.Model.add_mesh``)."""
         return cls(X0, size, material, section, **kw)
 
     @classmethod
     def straight(cls, start, end, nel: int, material: Material, section: Section, *,
-                 y_axis=None, **kw) -> "Beam3D":
+                 y_axis=None, **kw) -> Beam3D:
         """``nel`` equal elements on ``start -> end``; the section's y axis is ``y_axis``
         projected normal to the line (default: global y, or global z for lines along y)."""
         def frame(t):

@@ -103,7 +103,7 @@ class Section:
                              f"got {self.shape!r}")
 
     @classmethod
-    def rectangle(cls, b: float, h: float) -> "Section":
+    def rectangle(cls, b: float, h: float) -> Section:
         """Solid rectangle, width ``b`` along y and height ``h`` along z."""
         for name, v in (("b (width along y)", b), ("h (height along z)", h)):
             if not math.isfinite(float(v)) or float(v) <= 0.0:
@@ -113,7 +113,7 @@ class Section:
                    J=_torsion_constant_rectangle(b, h), shape="rectangle", dims=(b, h))
 
     @classmethod
-    def circle(cls, d: float) -> "Section":
+    def circle(cls, d: float) -> Section:
         """Solid circle of diameter ``d``; ``J = pi d^4 / 32`` is exact."""
         if not math.isfinite(float(d)) or float(d) <= 0.0:
             raise InputError(f"section d (diameter) must be a positive number, got {d!r}")
@@ -210,7 +210,7 @@ def _straight_line(start, end, nel: int, extra_per_node) -> tuple[np.ndarray, fl
     p = start + s[:, None] * (end - start)
     rows = []
     for e in range(nel):
-        node = lambda pt: [pt, t, *extra_per_node(t)]  # noqa: E731
+        node = lambda pt: [pt, t, *extra_per_node(t)]
         rows.append(node(p[e]) + node(p[e + 1]))
     return np.array(rows), length / nel
 
@@ -289,7 +289,7 @@ class Cable(ElementFamily):
 
     # ---- convenience constructors ----------------------------------------------------
     @classmethod
-    def from_section(cls, X0, L, material: Material, section: Section, **kw) -> "Cable":
+    def from_section(cls, X0, L, material: Material, section: Section, **kw) -> Cable:
         """Area and bending inertia from a :class:`Section`.
 
         Planar cables (x-y plane) bend about z and use ``section.Iz``; spatial cables have
@@ -305,7 +305,7 @@ class Cable(ElementFamily):
 
     @classmethod
     def from_block(cls, X0, size, material: Material, *, section: Section | None = None,
-                   area=None, inertia=None, **kw) -> "Cable":
+                   area=None, inertia=None, **kw) -> Cable:
         """Build from a mesh block (``ancflex.model.Model.add_mesh``): ``size`` are the
         element lengths; give either ``section=`` or ``area=`` and ``inertia=``."""
         if section is not None:
@@ -318,7 +318,7 @@ class Cable(ElementFamily):
 
     @classmethod
     def straight(cls, start, end, nel: int, material: Material, section: Section,
-                 **kw) -> "Cable":
+                 **kw) -> Cable:
         """``nel`` equal elements on the straight segment ``start -> end`` (2D or 3D)."""
         X0, L = _straight_line(start, end, nel, lambda t: [])
         return cls.from_section(X0, L, material, section, **kw)

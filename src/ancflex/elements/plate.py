@@ -197,7 +197,7 @@ class Plate(ElementFamily):
 
     @classmethod
     def from_block(cls, X0: np.ndarray, size: np.ndarray, material: Material, *, thickness: float,
-                   quadrature: int = DEFAULT_QUADRATURE) -> "Plate":
+                   quadrature: int = DEFAULT_QUADRATURE) -> Plate:
         """Build from a mesh block (used by :meth:`ancflex.model.Model.add_mesh`)."""
         return cls(X0, size, material, thickness, quadrature=quadrature)
 
@@ -251,7 +251,7 @@ class Plate(ElementFamily):
     # Layout: gradients R[d, g, e, i] (d: x or y derivative, g: Gauss point, e: element,
     # i: component) come from one GEMM of the shape-derivative table with all elements' nodal
     # vectors, and the tangent uses sum factorisation over the tensor-product Gauss grid.
-    def _membrane(self, T: "_SumFactorTables", X: np.ndarray, G0: np.ndarray):
+    def _membrane(self, T: _SumFactorTables, X: np.ndarray, G0: np.ndarray):
         R = T.gradients(X)                                          # (2, g, e, 3)
         Gxx = np.einsum("gei,gei->ge", R[0], R[0])
         Gyy = np.einsum("gei,gei->ge", R[1], R[1])

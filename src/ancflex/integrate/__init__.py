@@ -22,12 +22,22 @@ Workflow::
 The integrator uses only the :class:`~ancflex.system.MechanicalSystem` protocol, so full and
 Craig-Bampton reduced models run through the same code.
 """
-from .base import Integrator, Solution, State, simulate, STATUS_MESSAGES
+from .base import STATUS_MESSAGES, Integrator, Solution, State, simulate
 from .events import EVENT_TOL, EventRecord, StateEvent, TimeEvent, project_velocities
 from .generalized_alpha import DEFAULT_RHO_INF, GeneralizedAlpha, chung_hulbert_parameters
 
 __all__ = [
-    "DEFAULT_RHO_INF", "EVENT_TOL", "EventRecord", "GeneralizedAlpha", "Integrator",
-    "STATUS_MESSAGES", "Solution", "State", "StateEvent", "TimeEvent",
-    "chung_hulbert_parameters", "project_velocities", "simulate",
+    "DEFAULT_RHO_INF",
+    "EVENT_TOL",
+    "STATUS_MESSAGES",
+    "EventRecord",
+    "GeneralizedAlpha",
+    "Integrator",
+    "Solution",
+    "State",
+    "StateEvent",
+    "TimeEvent",
+    "chung_hulbert_parameters",
+    "project_velocities",
+    "simulate",
 ]

@@ -32,8 +32,9 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,7 +63,7 @@ STATUS_MESSAGES = {
     -1: "Integration step failed.",
 }
 
-_REGISTRY: dict[str, type["Integrator"]] = {}
+_REGISTRY: dict[str, type[Integrator]] = {}
 
 
 @dataclass

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import DimensionError, InputError
 from .base import ElementBlock, Mesh
 
-__all__ = ["straight_line", "curved_line", "circular_arc", "bathe_bolourchi_arc", "net"]
+__all__ = ["bathe_bolourchi_arc", "circular_arc", "curved_line", "net", "straight_line"]
 
 #: families a line mesh can carry and the node kinds they need
 _LINE_KINDS = {"cable": ("r", "r_x"), "beam3d": ("r", "r_x", "r_y", "r_z")}

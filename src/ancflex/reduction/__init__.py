@@ -4,11 +4,28 @@
 as :class:`ancflex.model.Model`, so the static, modal and dynamic solvers run it unchanged;
 ``ReducedModel.expand(e)`` maps reduced states back to full coordinates.
 """
-from .craig_bampton import (ComponentBasis, FullOrderNonlinearForce, ProjectionWarning,
-                            ReducedModel, reduce)
+from .craig_bampton import (
+                            ComponentBasis,
+                            FullOrderNonlinearForce,
+                            ProjectionWarning,
+                            ReducedModel,
+                            reduce,
+)
 from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape, TangentModes
 from .tensors import ReducedTensorForce, TensorMemoryError
 
-__all__ = ["reduce", "ReducedModel", "ComponentBasis", "FullOrderNonlinearForce",
-           "ProjectionWarning", "Enrichment", "LoadRitz", "ModalDerivatives", "POD",
-           "ReferenceShape", "TangentModes", "ReducedTensorForce", "TensorMemoryError"]
+__all__ = [
+                            "POD",
+                            "ComponentBasis",
+                            "Enrichment",
+                            "FullOrderNonlinearForce",
+                            "LoadRitz",
+                            "ModalDerivatives",
+                            "ProjectionWarning",
+                            "ReducedModel",
+                            "ReducedTensorForce",
+                            "ReferenceShape",
+                            "TangentModes",
+                            "TensorMemoryError",
+                            "reduce",
+]

@@ -317,7 +317,7 @@ class FullOrderNonlinearForce:
     ``force_and_tangent(e, q)`` only.
     """
 
-    def __init__(self, reduced: "ReducedModel"):
+    def __init__(self, reduced: ReducedModel):
         self.reduced = reduced
         self.model = reduced.model
         self.n_evaluations = 0
@@ -724,7 +724,6 @@ def _build_component(model, body, s2n, opts, touched) -> ComponentBasis:
     from .enrichment import Enrichment, ReferenceShape
     name = body.name
     where = f"reduce(body '{name}')"
-    d = model.dim
     body_nodes = np.asarray(body.nodes, dtype=int)
     node_set = set(body_nodes.tolist())
     if opts.get("boundary") is None:
@@ -762,7 +761,7 @@ def _build_component(model, body, s2n, opts, touched) -> ComponentBasis:
                                       f"inaccurate (residual {res:.1e}); k_ii is near singular, "
                                       "add boundary nodes")
     else:
-        solve = lambda B: np.asarray(B) * 0.0  # noqa: E731
+        solve = lambda B: np.asarray(B) * 0.0
         Psi = np.zeros((0, b.size))
     n_modes = _check_modes(opts.get("modes", 3), where)
     maxf = opts.get("max_frequency")

@@ -28,7 +28,6 @@ from ..integrate import simulate
 from ..io import plots
 from ..reduction import reduce
 
-
 BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "falling_plate.toml"
 
 
@@ -96,10 +95,11 @@ class FallingPlate:
     tensors: bool = True
 
     @classmethod
-    def from_scenario(cls, path=None, **overrides) -> "FallingPlate":
+    def from_scenario(cls, path=None, **overrides) -> FallingPlate:
         """Parameters from a falling-plate scenario file (default: the built-in one,
         ``ancflex/scenarios/builtin/falling_plate.toml``, also ``examples/falling_plate.toml``)."""
         import tomllib
+
         from ..scenarios import load_scenario
         path = Path(path) if path is not None else BUILTIN
         load_scenario(path)                                    # full validation first

@@ -21,8 +21,8 @@ BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "net_i
 
 
 def _run_case(data: dict, target_xy, t_end: float, out: Path, name: str, progress):
-    from ..scenarios.loader import parse_scenario
     from ..scenarios.dynamics import build_run
+    from ..scenarios.loader import parse_scenario
     d = json.loads(json.dumps(data))              # deep copy
     pos = d["rigid_bodies"][0]["position"]
     d["rigid_bodies"][0]["position"] = [float(target_xy[0]), float(target_xy[1]), pos[2]]

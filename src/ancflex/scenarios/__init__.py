@@ -11,10 +11,12 @@ and for a time integration (:mod:`ancflex.scenarios.dynamics`)::
     run = build_run(load_scenario("examples/falling_plate.toml"))
     sol = simulate(run.model, run.t_span, run.h, events=run.events, **run.options)
 """
+from .dynamics import Run, build_run  # registers [dynamics], [damping], [[latches]], ...
 from .loader import Scenario, build_model, load_scenario
-from .dynamics import Run, build_run   # registers [dynamics], [damping], [[latches]], ...
-from .reduction import build_system   # registers [reduction]
+from .reduction import build_system  # registers [reduction]
 
-__all__ = ["Run", "Scenario", "build_model", "build_run", "load_scenario"]
-from . import bodies_lines  # noqa: E402,F401  registers the cable, beam3d and net body types
-from . import rigid  # noqa: E402,F401  registers [[rigid_bodies]] and [[contacts]]
+__all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_scenario"]
+from . import (
+    bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
+    rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
+)

@@ -386,7 +386,7 @@ def build_run(sc: Scenario) -> Run:
                                                        drives, dyn["t0"]))
     options = {k: dyn[k] for k in ("rho_inf", "newton", "rtol", "atol", "maxiter", "min_step",
                                    "linear_solver", "start")}
-    from .reduction import build_system, reduced_event   # [reduction]: the reduced model
+    from .reduction import build_system, reduced_event  # [reduction]: the reduced model
     system = build_system(sc, model)
     if system is not model:
         events = [reduced_event(ev, system) for ev in events]

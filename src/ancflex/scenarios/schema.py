@@ -41,7 +41,7 @@ class Table:
                 raise ScenarioError(self.key(name), msg)
         return value
 
-    def sub(self, name: str, required: bool = False) -> "Table | None":
+    def sub(self, name: str, required: bool = False) -> Table | None:
         self._used.add(name)
         if name not in self.data:
             if required:
@@ -49,7 +49,7 @@ class Table:
             return None
         return Table(self.data[name], self.key(name))
 
-    def array_of_tables(self, name: str) -> list["Table"]:
+    def array_of_tables(self, name: str) -> list[Table]:
         self._used.add(name)
         items = self.data.get(name, [])
         if isinstance(items, dict):

@@ -2,4 +2,4 @@
 from .modal import ModalResult, modal_analysis
 from .static import StaticResult, solve_static
 
-__all__ = ["ModalResult", "modal_analysis", "StaticResult", "solve_static"]
+__all__ = ["ModalResult", "StaticResult", "modal_analysis", "solve_static"]
