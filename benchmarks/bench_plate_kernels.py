@@ -29,7 +29,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--quadrature", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="BLAS threads (default 1, as the solvers use; 0: library default)")
     args = ap.parse_args()
+    from threadpoolctl import threadpool_limits
+    if args.threads:
+        threadpool_limits(args.threads, user_api="blas")
+    print(f"BLAS threads: {args.threads or 'library default'}")
     rng = np.random.default_rng(0)
     print(f"{'mesh':>8} {'nel':>6} {'kernel us/el':>13} {'assembled us/el':>16} {'force only us/el':>17}")
     for n in (2, 4, 8, 16, 32, 64):

@@ -64,6 +64,7 @@ class ElementGroup:
     block_map: np.ndarray | None = None
     csr_map: np.ndarray | None = None
     dense_map: np.ndarray | None = None
+    native: bool = False      # csr_map / dense_map index the family's native tangent order
 
 
 @dataclass
@@ -438,6 +439,9 @@ class Model:
         slot_of_block_entry[csr.data.astype(np.int64) - 1] = np.arange(csr.data.size)
         for g in self.groups:
             g.csr_map = (slot_of_block_entry.reshape(nnzb, d * d)[g.block_map]).ravel()
+            if hasattr(g.family, "native_order"):     # scatter the kernel's own layout directly
+                g.csr_map = g.csr_map[g.family.native_order()]
+                g.native = True
         self._Kc_csr_data = self._Kc_blocks.reshape(-1)[csr.data.astype(np.int64) - 1]
         self._dense = (self.ndof <= DENSE_TANGENT_LIMIT) if self.dense_tangent is None else self.dense_tangent
         if self._dense:
@@ -524,7 +528,11 @@ class Model:
         Q = np.zeros((self.nscalar, d))
         data = self._Kc_dense.ravel().copy() if dense else self._Kc_csr_data.copy()
         for g in self.groups:
-            Qe, Ke = g.family.nonlinear_force_and_tangent_blocks(self._element_coords(g, q))
+            X = self._element_coords(g, q)
+            if g.native:
+                Qe, Ke = g.family.nonlinear_force_and_tangent_native(X)
+            else:
+                Qe, Ke = g.family.nonlinear_force_and_tangent_blocks(X)
             for i in range(d):
                 Q[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)
             data += np.bincount(g.dense_map if dense else g.csr_map, Ke.ravel(), minlength=data.size)

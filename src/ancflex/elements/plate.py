@@ -115,27 +115,36 @@ class _SumFactorTables:
         Q = self.Dn2.T @ P.reshape(-1, E * 3)
         return Q.reshape(16, E, 3).transpose(1, 0, 2)
 
-    def tangent_blocks(self, R: np.ndarray, n: np.ndarray, C: np.ndarray) -> np.ndarray:
+    def tangent_native(self, R: np.ndarray, n: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """The tangent in the sum-factorised layout (256 = (ax bx, ay by), E, 3, 3)."""
         ng, E = R.shape[1], R.shape[2]
-        sw = np.sqrt(self.W)[:, None, None]
-        rx, ry = R[0] * sw, R[1] * sw
-        oxx = rx[..., :, None] * rx[..., None, :]
-        oyy = ry[..., :, None] * ry[..., None, :]
-        oxy = rx[..., :, None] * ry[..., None, :]
+        Rw = R * np.sqrt(self.W)[None, :, None, None]
+        # all four outer products r_d r_f^T at once, then H_p = sum_df c_p,df r_d r_f^T (one GEMM)
+        O = (Rw[:, None, :, :, :, None] * Rw[None, :, :, :, None, :]).reshape(4, -1)
+        H = (_pair_coefficients(C) @ O).reshape(4, ng, E, 3, 3)
         nw = n * self.W[None, :, None]
-        H = np.empty((4, ng, E, 3, 3))
-        H[0] = C[0, 0] * oxx + C[2, 2] * oyy
-        H[3] = C[1, 1] * oyy + C[2, 2] * oxx
-        H[1] = C[0, 1] * oxy + C[2, 2] * oxy.swapaxes(-1, -2)
         for i in range(3):                             # initial-stress part: n_ab I
             H[0, :, :, i, i] += nw[0]
-            H[3, :, :, i, i] += nw[1]
             H[1, :, :, i, i] += nw[2]
-        H[2] = H[1].swapaxes(-1, -2)
+            H[2, :, :, i, i] += nw[2]
+            H[3, :, :, i, i] += nw[1]
         nq = self.n
         Z = np.matmul(self.TYt[:, None], H.reshape(4, nq, nq, E * 9))       # (4, gx, 16, E*9)
-        Kc = (self.TXf @ Z.reshape(4 * nq, 16 * E * 9)).reshape(256, E, 3, 3)
-        return Kc[self.ab_map].transpose(2, 0, 1, 3, 4)
+        return (self.TXf @ Z.reshape(4 * nq, 16 * E * 9)).reshape(256, E, 3, 3)
+
+    def tangent_blocks(self, R: np.ndarray, n: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """The tangent as (E, 16, 16, 3, 3) blocks in node-major shape order."""
+        return self.tangent_native(R, n, C)[self.ab_map].transpose(2, 0, 1, 3, 4)
+
+
+def _pair_coefficients(C: np.ndarray) -> np.ndarray:
+    """``H_p = sum_(d,f) c_p,(d,f) r_d r_f^T`` for the pairs p = (alpha, beta) = xx, xy, yx, yy
+    of shape-function derivatives; columns (d, f) = xx, xy, yx, yy of gradient products."""
+    c11, c12, c22, c33 = C[0, 0], C[0, 1], C[1, 1], C[2, 2]
+    return np.array([[c11, 0.0, 0.0, c33],
+                     [0.0, c12, c33, 0.0],
+                     [0.0, c33, c12, 0.0],
+                     [c33, 0.0, 0.0, c22]])
 
 
 class Plate(ElementFamily):
@@ -288,15 +297,47 @@ class Plate(ElementFamily):
         X = self._check(X)
         Q = np.empty_like(X)
         K = np.empty((self.nel, 16, 16, 3, 3))
-        for gi, gidx in self._groups():
+        for gi, idx in self._chunks():
             T = self._tables[gi]
+            R, _, n = self._membrane(T, X[idx], self._G0[idx])
+            Q[idx] = T.force(R, n)
+            K[idx] = T.tangent_blocks(R, n, self.C)
+        return Q, K
+
+    def _chunks(self):
+        for gi, gidx in self._groups():
             ids = np.arange(self.nel)[gidx]
             for start in range(0, ids.size, _CHUNK):
-                idx = ids[start:start + _CHUNK] if ids.size > _CHUNK else gidx
-                R, _, n = self._membrane(T, X[idx], self._G0[idx])
-                Q[idx] = T.force(R, n)
-                K[idx] = T.tangent_blocks(R, n, self.C)
-        return Q, K
+                yield gi, (ids[start:start + _CHUNK] if ids.size > _CHUNK else gidx)
+
+    def nonlinear_force_and_tangent_native(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q_nl`` and the tangent entries as a flat array in the kernel's own order; entry
+        ``k`` belongs at position ``native_order()[k]`` of the (nel, 16, 16, 3, 3) blocks.
+        The assembly scatters it directly, skipping a reordering copy."""
+        X = self._check(X)
+        Q = np.empty_like(X)
+        parts = []
+        for gi, idx in self._chunks():
+            T = self._tables[gi]
+            R, _, n = self._membrane(T, X[idx], self._G0[idx])
+            Q[idx] = T.force(R, n)
+            parts.append(T.tangent_native(R, n, self.C).ravel())
+        return Q, parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def native_order(self) -> np.ndarray:
+        """Positions in the flat (nel, 16, 16, 3, 3) block array of the native tangent entries."""
+        out = []
+        for gi, idx in self._chunks():
+            T = self._tables[gi]
+            e = np.arange(self.nel)[idx]
+            a_of = np.empty(256, dtype=np.int64)
+            b_of = np.empty(256, dtype=np.int64)
+            a_of[T.ab_map.ravel()] = np.repeat(np.arange(16), 16)
+            b_of[T.ab_map.ravel()] = np.tile(np.arange(16), 16)
+            ij = np.arange(9)
+            pos = ((e[None, :, None] * 16 + a_of[:, None, None]) * 16 + b_of[:, None, None]) * 9 + ij[None, None, :]
+            out.append(pos.ravel())
+        return out[0] if len(out) == 1 else np.concatenate(out)
 
     def pressure_force_and_tangent(self, X: np.ndarray, p: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Follower pressure ``p`` [Pa] on the current surface: ``Q_a = ∫ p N_a (r_x × r_y) dA``.
