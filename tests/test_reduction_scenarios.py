@@ -17,6 +17,8 @@ from ancflex.io import ResultsWriter, read_metadata, read_results
 from ancflex.reduction import ReducedModel, ReducedTensorForce
 from ancflex.scenarios import build_model, build_run, build_system, load_scenario
 
+from .test_run_cli import FREE
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 G = 9.81
 
@@ -129,33 +131,7 @@ def c_dofs(run):
 
 def test_latch_state_event_in_a_reduced_run(tmp_path):
     """A free plate caught by a latch: the event sees expanded states (rigid fall is exact)."""
-    text = """
-[materials.soft]
-E = 1.0e5
-rho = 7810.0
-[[bodies]]
-name = "plate"
-type = "plate"
-material = "soft"
-size = [0.3, 0.3]
-mesh = [2, 2]
-thickness = 0.01
-[loads]
-gravity = [0.0, 0.0, -9.81]
-[dynamics]
-t_end = 0.3
-h = 1e-2
-rho_inf = 0.9
-progress = false
-[[initial_velocity]]
-velocity = [0.2, 0.0, 0.5]
-[[latches]]
-name = "catch"
-body = "plate"
-nodes = "corner_11"
-engage = {when = "below", component = 2, value = -0.1}
-release = {when = "time", t = 0.25}
-[reduction]
+    text = FREE.replace("mesh = [1, 1]", "mesh = [2, 2]") + """[reduction]
 modes = 2
 tensors = false
 """
