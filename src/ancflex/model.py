@@ -450,6 +450,10 @@ class Model:
             for g in self.groups:
                 g.dense_map = flat[g.csr_map]
             self._Kc_dense = self._Kc.toarray()
+        # matrix-vector products per Newton iteration: dense arrays are several times faster
+        # than CSR for small models
+        self._Kc_mv = self._Kc_dense if self._dense else self._Kc
+        self._M_mv = self._M.toarray() if self._dense else self._M
         self._gravity_force = np.outer(mvec, self.gravity).ravel()
         self._final = True
 
@@ -517,7 +521,7 @@ class Model:
     def internal_force(self, q: np.ndarray) -> np.ndarray:
         """``K_c (q - q0) + Q_nl(q)``."""
         self.finalize()
-        return self._Kc @ (q - self.q_ref) + self.nonlinear_force(q)
+        return self._Kc_mv @ (q - self.q_ref) + self.nonlinear_force(q)
 
     def internal_force_and_tangent(self, q: np.ndarray, dense: bool = False):
         """``K_c (q - q0) + Q_nl(q)`` and its tangent ``K_c + K_t(q)``: CSR, or a dense array
@@ -540,7 +544,7 @@ class Model:
             K = data.reshape(self.ndof, self.ndof)
         else:
             K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
-        return self._Kc @ (q - self.q_ref) + Q.ravel(), K
+        return self._Kc_mv @ (q - self.q_ref) + Q.ravel(), K
 
     def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         self.finalize()
@@ -647,9 +651,9 @@ class Model:
     def energies(self, q: np.ndarray, v: np.ndarray) -> dict[str, float]:
         """Kinetic, elastic (constant + nonlinear) and potential energy, and their total."""
         self.finalize()
-        T = 0.5 * float(v @ (self._M @ v))
+        T = 0.5 * float(v @ (self._M_mv @ v))
         dq = q - self.q_ref
-        Uc = 0.5 * float(dq @ (self._Kc @ dq))
+        Uc = 0.5 * float(dq @ (self._Kc_mv @ dq))
         Unl = float(sum(g.family.nonlinear_energy(self._element_coords(g, q)).sum() for g in self.groups))
         V = -float(self._gravity_force @ dq)
         V += sum(ld.potential(q, self.q_ref) for ld in self.loads if ld.conservative)
