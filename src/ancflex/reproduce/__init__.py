@@ -13,6 +13,8 @@ EXAMPLES: dict[str, tuple[str, str, str]] = {
                       "seed Fig. 2: a pinned plate falling under gravity, full (108 DOF) vs reduced (33 DOF)"),
     "net": ("ancflex.reproduce.net", "run",
             "seed Fig. 4: a body hits a corner-supported net at its centre (A) or an edge midpoint (B)"),
+    "flipping-robot": ("ancflex.reproduce.robot", "run",
+                       "seed Figs. 5-6: a self-excited phosphor-bronze strip that lands its tip, latches and flips"),
 }
 
 

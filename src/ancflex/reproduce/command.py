@@ -33,7 +33,16 @@ def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | N
             cfg.context = False
     if name == "falling-plate":
         fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
+    elif name == "flipping-robot":
+        if scenario is not None or quick:
+            raise click.UsageError("--scenario and --quick do not apply to flipping-robot")
+        rcfg = mod.FlippingRobot()
+        if t_end is not None:
+            if not t_end > 0:
+                raise click.BadParameter("must be positive", param_hint="--t-end")
+            rcfg.t_end = t_end
+        fn(out or f"out/{name}", config=rcfg, progress=progress, log=click.echo)
     else:
         if quick or t_end is not None:
-            raise click.UsageError(f"--quick and --t-end apply to falling-plate only")
+            raise click.UsageError("--quick and --t-end apply to falling-plate and flipping-robot only")
         fn(out or f"out/{name}", progress=progress, log=click.echo, scenario=scenario)

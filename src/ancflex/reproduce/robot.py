@@ -1,0 +1,842 @@
+"""The seed's third example (section 3(2), Figs. 5-6): a flexible strip that moves by flipping.
+
+A phosphor-bronze strip (seed: thickness 0.6 mm, height 0.35 m) stands on the floor with its
+lower end clamped on a ball-screw carriage.  The carriage moves horizontally so as to pump
+energy into the strip's first bending mode (phases 1-2, "self-excited" drive); when the tip
+pin reaches the floor it is caught by a latch (phase 3: a state event located in time, the
+pin holds the position and leaves the rotation free, the catch is inelastic); a short delay
+later the lower latch opens (phase 4) and the strip, now standing on its former tip, is
+excited again from there.  Repeated, the strip moves end over end like a floor gymnast.
+
+What the seed leaves open is a documented field of :class:`FlippingRobot`; the choices and
+the reasons are in ``docs/robot.md``.  The mechanism on the new foot is our assumption (the
+seed only says the inverted strip "is excited again"): **every latch is a clamp-and-drive
+unit like the first one**.  The tip pin is caught as a pin (position fixed, rotation free);
+when the old foot is released (phase 4) the new latch also locks the rotation (at the angle
+the tip has then; an inelastic lock of the rotation, energy loss recorded) and its own
+carriage takes over the self-excitation.
+
+Drive and controller
+--------------------
+The carriage position is a C1 piecewise-quadratic trajectory: at each sample time ``t_k``
+(``sample_rate``, a DSP) the controller reads the state and holds an acceleration ``a_k``
+until the next sample (zero-order hold), so position and velocity are continuous and the
+acceleration is piecewise constant.  The integrator steps exactly onto every sample time
+(time events) and restarts consistently there.  The law is
+
+``a = sat(-gain * w_dot) - kp (x - x_home) - kd x_dot``,
+
+``w_dot`` the horizontal velocity of the tip relative to the carriage: the base acceleration
+opposite to the relative velocity makes the inertial load ``-m a`` do positive work on the
+relative motion (velocity feedback of the first mode; the weak PD term keeps the carriage near
+the centre of its stroke).  Then the acceleration, velocity and stroke limits are enforced
+exactly: the acceleration is clipped to ``a_max``, to keep ``|x_dot| <= v_max`` at the end of
+the sample, and so that the carriage can still stop inside the stroke by braking at
+``a_max`` (then it never leaves the stroke).  After a landing the carriage of the old foot
+brakes to rest and holds.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import Material, Model
+from ..constraints.base import CoordinateConstraint
+from ..drag import QuadraticDrag
+from ..elements.cable import Section
+from ..integrate import StateEvent, TimeEvent, simulate
+from ..io import plots
+from ..mesh.lines import straight_line
+
+
+@dataclass
+class FlippingRobot:
+    """Parameters of the flipping-robot example (seed values where it gives them; ours are
+    marked *assumed*; the reasons are in ``docs/robot.md``).
+
+    Attributes
+    ----------
+    length : float
+        Strip length (seed: height 0.35 m).
+    thickness : float
+        Strip thickness (seed: 0.6 mm); the in-plane (bending) dimension.
+    width : float
+        Strip width (*assumed* 20 mm); out of plane, enters the area, the bending stiffness
+        and the drag.
+    E : float
+        Young's modulus (*assumed* 110 GPa, typical of phosphor bronze, e.g. C5191/C5210).
+    rho : float
+        Density (*assumed* 8800 kg/m^3, typical of phosphor bronze).
+    elements : int
+        Planar ANCF cable elements (*assumed* 12).
+    damping_ratio : float
+        Structural damping ratio of the first bending mode of the clamped strip (*assumed*
+        0.005, a lightly damped metal strip); realised as Rayleigh ``beta`` on the constant
+        bending stiffness: ``beta = 2 zeta / omega_1`` (then mode 2 has ``zeta * omega_2 /
+        omega_1``).
+    drag_cd : float
+        Drag coefficient of the strip on its width (*assumed* 2.0, a flat plate normal to the
+        flow).
+    rho_air : float
+        Air density [kg/m^3].
+    g : float
+        Gravity [m/s^2] along -Y.
+    stroke : float
+        Half stroke of each carriage about its home position (*assumed* 0.1 m).
+    v_max, a_max : float
+        Carriage velocity and acceleration limits (*assumed* 1 m/s, 20 m/s^2).
+    gain : float
+        Velocity-feedback gain [1/s] (*assumed* 2.5, calibrated so that the first landing
+        falls in the seed's fifth panel, 4-5 s; higher gains land sooner, e.g. 6: 1.6 s).
+    kp, kd : float
+        Weak centring of the carriage (*assumed* 4 1/s^2, 2 1/s: ~0.3 Hz, far below the
+        strip's 2.7 Hz).
+    sample_rate : float
+        Controller sample rate (*assumed* 500 Hz, like the seed's DSP loop).
+    perturbation : float
+        Initial horizontal tip velocity [m/s] that starts the self-excitation (the strip
+        starts straight and at rest otherwise).
+    latch_delay : float
+        Time from the tip landing to the release of the old foot (phase 3 -> 4, *assumed*
+        0.2 s; the seed: "shortly after").
+    floor : float
+        Floor height [m] (the clamped foot stands on it).
+    contact_k, contact_b : float
+        Floor penalty stiffness per node [N/m] and Hunt-Crossley damping [s/m] (*assumed* 2e3
+        and 5: a node carrying the whole strip's weight sinks 0.2 mm; an approach at 0.2 m/s
+        doubles the force).  The floor only matters for the strip's free end after a release
+        and for parts of the strip that touch down; the landing tip is caught by its latch.
+    arm_height : float
+        The landing latch is armed once the end that will land has been higher than this
+        above the floor (so a just-released foot is not caught again where it stands).
+    friction, friction_v_eps : float
+        Coulomb friction coefficient of the strip on the floor (*assumed* 0.5) and the
+        regularisation velocity of its ``tanh`` law [m/s].
+    landing_side : int
+        +1: only a landing ahead of the foot (+X) is caught (the robot moves towards +X);
+        -1 behind; 0 either side.  *Assumed* 0: the floor latch catches the tip wherever it
+        lands.
+    new_foot_lock : {"vertical", "landing"}
+        How the new foot's rotation is locked after the old foot is released: "landing"
+        (*assumed* default): at once, at the angle the tip has at the release (inelastic);
+        "vertical": the pin stays free to rotate while the released strip springs up, and a
+        ratchet locks the rotation when the strip passes through the upright at that end (a
+        located state event).  With our parameters the strip never gets upright on its pin
+        (it falls back onto the floor), so "vertical" stops the robot after one flip.
+    max_flips : int
+        Stop exciting after this many flips (the carriage then holds).
+    t_end : float
+        Simulated time (seed Fig. 6: six 1 s panels, 6 s).
+    h : float
+        Time step (*assumed* 1e-3 s = half the sample period).
+    rho_inf : float
+        Generalized-alpha spectral radius (*assumed* 0.9).
+    frame_dt : float
+        Interval of the drawn shapes in the panels (seed: 0.05 s).
+    panel : float
+        Time span of one panel (seed: 1 s).
+    gif_fps : int
+        Animation frames per second (one frame per ``1 / gif_fps`` s of simulated time).
+    """
+
+    length: float = 0.35
+    thickness: float = 0.6e-3
+    width: float = 0.02
+    E: float = 110e9
+    rho: float = 8800.0
+    elements: int = 12
+    damping_ratio: float = 0.005
+    drag_cd: float = 2.0
+    rho_air: float = 1.2
+    g: float = 9.81
+    stroke: float = 0.1
+    v_max: float = 1.0
+    a_max: float = 20.0
+    gain: float = 2.5
+    kp: float = 4.0
+    kd: float = 2.0
+    sample_rate: float = 500.0
+    perturbation: float = 0.05
+    latch_delay: float = 0.2
+    contact_k: float = 2e3
+    contact_b: float = 5.0
+    arm_height: float = 0.02
+    friction: float = 0.5
+    friction_v_eps: float = 0.01
+    floor: float = 0.0
+    landing_side: int = 0
+    new_foot_lock: str = "landing"
+    max_flips: int = 10
+    t_end: float = 6.0
+    h: float = 1e-3
+    rho_inf: float = 0.9
+    frame_dt: float = 0.05
+    panel: float = 1.0
+    gif_fps: int = 20
+
+
+# ----------------------------------------------------------------------------- the drive
+class Carriage:
+    """A ball-screw carriage: C1 piecewise-quadratic horizontal trajectory.
+
+    ``segments`` holds ``(t_k, x_k, v_k, a_k)``: from ``t_k`` on, ``x = x_k + v_k tau + a_k
+    tau^2 / 2`` with ``tau = t - t_k`` (until the next segment).
+    """
+
+    def __init__(self, name: str, home: float, t0: float = 0.0):
+        self.name = name
+        self.home = float(home)
+        self.segments: list[tuple[float, float, float, float]] = [(float(t0), self.home, 0.0, 0.0)]
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        tk, xk, vk, ak = self.segments[-1]
+        tau = t - tk
+        return xk + vk * tau + 0.5 * ak * tau * tau, vk + ak * tau, ak
+
+    def command(self, t: float, a: float) -> None:
+        """Hold acceleration ``a`` from ``t`` on (continuous position and velocity)."""
+        x, v, _ = self.state(t)
+        if abs(t - self.segments[-1][0]) < 1e-14:
+            self.segments[-1] = (self.segments[-1][0], self.segments[-1][1], self.segments[-1][2], float(a))
+        else:
+            self.segments.append((float(t), x, v, float(a)))
+
+    def history(self, t: np.ndarray) -> np.ndarray:
+        """``(x, v, a)`` at the times ``t`` (each sample's segment), shape (3, n)."""
+        t = np.asarray(t, dtype=float)
+        tk = np.array([s[0] for s in self.segments])
+        k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, None)
+        seg = np.array(self.segments)[k]
+        tau = t - seg[:, 0]
+        return np.vstack([seg[:, 1] + seg[:, 2] * tau + 0.5 * seg[:, 3] * tau**2,
+                          seg[:, 2] + seg[:, 3] * tau, seg[:, 3]])
+
+
+def limited_acceleration(a: float, x: float, v: float, T: float, *, home: float, stroke: float,
+                         v_max: float, a_max: float) -> float:
+    """Clip a commanded acceleration, held for ``T``, to the drive's limits.
+
+    Returns the value closest to ``a`` with ``|a| <= a_max``, ``|v + a T| <= v_max`` and such
+    that the carriage stays inside ``home +- stroke`` during the sample and can still stop
+    inside it afterwards by braking at ``a_max`` (``x1 + v1 |v1| / (2 a_max)``, ``x1, v1`` at
+    the end of the sample).  Braking at ``a_max`` always satisfies this when it held before,
+    so the carriage never leaves its stroke.
+    """
+    a = min(max(a, -a_max), a_max)
+    a = min(max(a, (-v_max - v) / T), (v_max - v) / T)
+
+    def upper(aa):   # highest point reached: in the sample, or after it braking at a_max
+        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
+        if v1 > 0:
+            return x1 + v1 * v1 / (2.0 * a_max) - home
+        return (x - v * v / (2.0 * aa) if v > 0 else x) - home
+
+    def lower(aa):
+        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
+        if v1 < 0:
+            return x1 - v1 * v1 / (2.0 * a_max) - home
+        return (x - v * v / (2.0 * aa) if v < 0 else x) - home
+
+    if upper(a) > stroke:      # largest a with upper(a) <= stroke (upper increases with a)
+        lo_a, hi_a = -a_max, a
+        if upper(lo_a) > stroke:
+            return -a_max
+        for _ in range(60):
+            mid = 0.5 * (lo_a + hi_a)
+            lo_a, hi_a = (mid, hi_a) if upper(mid) <= stroke else (lo_a, mid)
+        a = lo_a
+    elif lower(a) < -stroke:   # smallest a with lower(a) >= -stroke
+        lo_a, hi_a = a, a_max
+        if lower(hi_a) < -stroke:
+            return a_max
+        for _ in range(60):
+            mid = 0.5 * (lo_a + hi_a)
+            lo_a, hi_a = (lo_a, mid) if lower(mid) >= -stroke else (mid, hi_a)
+        a = hi_a
+    return a
+
+
+class FloorContact:
+    """Penalty contact of the strip's nodes with the floor ``y = floor`` (an ``extra_forces``
+    entry), Hunt-Crossley type: normal force ``N = k p max(0, 1 - b v_y)`` for a penetration
+    ``p > 0`` (continuous at first touch; the damping ``b`` only resists the approach, and
+    the floor never pulls), and regularised Coulomb friction ``-mu N tanh(v_x / v_eps)``.
+    Acts at nodes only (between nodes the strip may dip by a fraction of a millimetre).
+    """
+
+    def __init__(self, model: Model, nodes, *, floor: float, k: float, b: float, mu: float,
+                 v_eps: float):
+        self.ix = model.dofs(nodes, ("r",), [0])
+        self.iy = model.dofs(nodes, ("r",), [1])
+        self.floor, self.k, self.b, self.mu, self.v_eps = floor, k, b, mu, v_eps
+        self.ndof = model.ndof
+
+    def _parts(self, q, v):
+        p = np.maximum(self.floor - q[self.iy], 0.0)
+        vy, vx = v[self.iy], v[self.ix]
+        fac = np.maximum(1.0 - self.b * vy, 0.0)
+        N = self.k * p * fac
+        th = np.tanh(vx / self.v_eps)
+        return p, fac, N, th
+
+    def force(self, t, q, v):
+        p, fac, N, th = self._parts(q, v)
+        f = np.zeros(self.ndof)
+        f[self.iy] = N
+        f[self.ix] = -self.mu * N * th
+        return f
+
+    def jacobians(self, t, q, v):
+        import scipy.sparse as sp
+        p, fac, N, th = self._parts(q, v)
+        on = p > 0
+        dN_dy = np.where(on, -self.k * fac, 0.0)                       # dN / dq_y
+        dN_dvy = np.where(on & (fac > 0), -self.k * p * self.b, 0.0)   # dN / dv_y
+        dth = (1.0 - th**2) / self.v_eps
+        iy, ix = self.iy, self.ix
+        Jq = sp.csr_array((np.r_[dN_dy, -self.mu * th * dN_dy], (np.r_[iy, ix], np.r_[iy, iy])),
+                          shape=(self.ndof, self.ndof))
+        Jv = sp.csr_array((np.r_[dN_dvy, -self.mu * th * dN_dvy, -self.mu * N * dth],
+                           (np.r_[iy, ix, ix], np.r_[iy, iy, ix])), shape=(self.ndof, self.ndof))
+        return Jq, Jv
+
+
+class _FootUnit:
+    """A latch unit at one end of the strip: a pin catch, a rotation lock, a carriage."""
+
+    def __init__(self, model: Model, node: int, name: str):
+        self.node = node
+        self.name = name
+        self.pin = model.add_latch([node], ("r",), name=f"{name} pin")
+        self.rdofs = model.dofs([node], ("r",))
+        self.gdofs = model.dofs([node], ("r_x",))
+        self.carriage: Carriage | None = None
+        self._y = 0.0
+        self._g = np.zeros(2)
+        self.clamp = CoordinateConstraint(np.r_[self.rdofs, self.gdofs], motion=self._motion,
+                                          name=f"{name} clamp+drive")
+        self.clamp.active = False
+        model.add_constraint(self.clamp)
+
+    def _motion(self, t):
+        x, v, a = self.carriage.state(t)
+        return (np.array([x, self._y, self._g[0], self._g[1]]), np.array([v, 0.0, 0.0, 0.0]),
+                np.array([a, 0.0, 0.0, 0.0]))
+
+    def clamp_here(self, t: float, q: np.ndarray) -> None:
+        """Lock position and rotation at their current values; the carriage starts at rest."""
+        self.carriage = Carriage(self.name, float(q[self.rdofs[0]]), t)
+        self._y = float(q[self.rdofs[1]])
+        self._g = q[self.gdofs].copy()
+        self.pin.release()
+        self.clamp.active = True
+
+    def release(self) -> None:
+        self.clamp.active = False
+        self.pin.release()
+
+
+class RobotController:
+    """The DSP: phase logic, the self-excitation law and the event actions."""
+
+    def __init__(self, model: Model, cfg: FlippingRobot, units: list[_FootUnit]):
+        self.model = model
+        self.cfg = cfg
+        self.units = units
+        self.foot = 0                 # index of the unit that is the clamped, driven foot
+        self.phase = "excite"         # 'excite' -> 'latched' -> (release) 'excite'
+        self.t_release = math.inf
+        self.flips = 0
+        self.log: list[dict] = []     # phase changes
+        self.carriages: list[Carriage] = []
+        self.armed = False
+
+    @property
+    def tip_unit(self) -> _FootUnit:
+        return self.units[1 - self.foot]
+
+    def start(self, q: np.ndarray) -> None:
+        u = self.units[self.foot]
+        u.clamp_here(0.0, q)
+        self.carriages.append(u.carriage)
+
+    # -- signals
+    def tip_height(self, t, q, v) -> float:
+        return float(q[self.tip_unit.rdofs[1]]) - self.cfg.floor
+
+    def landing_g(self, t, q, v) -> float:
+        """Tip height above the floor while the robot is exciting (positive otherwise)."""
+        if self.phase != "excite" or self.flips >= self.cfg.max_flips:
+            return 1.0
+        hgt = self.tip_height(t, q, v)
+        if not self.armed:
+            return max(hgt, 1e-3)
+        side = self.cfg.landing_side
+        if side != 0:
+            dx = float(q[self.tip_unit.rdofs[0]] - q[self.units[self.foot].rdofs[0]])
+            if dx * side < 0:
+                return 1.0
+        return self.tip_height(t, q, v)
+
+    def release_g(self, t, q, v) -> float:
+        return t - self.t_release if math.isfinite(self.t_release) else -1.0
+
+    # -- actions
+    def sample(self, t, q, v):
+        """One controller sample: compute and hold the carriage acceleration."""
+        c = self.cfg
+        u = self.units[self.foot]
+        car = u.carriage
+        if self.phase == "swing" or car is None:
+            return
+        x, xd, _ = car.state(t)
+        T = 1.0 / c.sample_rate
+        if self.phase == "excite" and self.tip_height(t, q, v) > c.arm_height:
+            self.armed = True
+        if self.phase == "excite" and self.flips < c.max_flips:
+            wdot = float(v[self.tip_unit.rdofs[0]]) - xd
+            a = -c.a_max * math.tanh(c.gain * wdot / c.a_max) - c.kp * (x - car.home) - c.kd * xd
+        else:   # brake to rest and hold
+            a = -xd / T
+        a = limited_acceleration(a, x, xd, T, home=car.home, stroke=c.stroke, v_max=c.v_max,
+                                 a_max=c.a_max)
+        car.command(t, a)
+
+    def land(self, t, q, v):
+        tip = self.tip_unit
+        tip.pin.engage(q)
+        self.phase = "latched"
+        self.armed = False
+        self.t_release = t + self.cfg.latch_delay
+        self.log.append({"event": "landing", "t": float(t), "unit": tip.name,
+                         "tip": q[tip.rdofs].tolist(),
+                         "foot": q[self.units[self.foot].rdofs].tolist()})
+        # the old foot's carriage brakes from now on (sample() in phase 'latched')
+        self.sample(t, q, v)
+
+    def lean(self, q, unit=None) -> float:
+        """Angle [deg] of the strip at a unit's end from the upright (+: leaning to +X)."""
+        u = self.units[self.foot] if unit is None else unit
+        sgn = 1.0 if u is self.units[0] else -1.0     # r_x points away from A's end
+        ux, uy = sgn * q[u.gdofs[0]], sgn * q[u.gdofs[1]]
+        return math.degrees(math.atan2(ux, uy))
+
+    def release(self, t, q, v):
+        old = self.units[self.foot]
+        new = self.tip_unit
+        old.release()
+        self.foot = 1 - self.foot
+        self.t_release = math.inf
+        self.flips += 1
+        self.log.append({"event": "release", "t": float(t), "released": old.name, "new_foot": new.name,
+                         "new_foot_position": q[new.rdofs].tolist(),
+                         "new_foot_lean_deg": self.lean(q, new)})
+        if self.cfg.new_foot_lock == "landing":
+            self.lock(t, q, v)
+        else:
+            self.phase = "swing"
+
+    def lock_g(self, t, q, v) -> float:
+        """Lean of the new foot while it swings on its pin (+-1 when pointing down)."""
+        if self.phase != "swing":
+            return 1.0
+        ang = self.lean(q)
+        return ang if abs(ang) < 90.0 else math.copysign(90.0, ang)
+
+    def lock(self, t, q, v):
+        new = self.units[self.foot]
+        new.clamp_here(t, q)
+        self.carriages.append(new.carriage)
+        self.phase = "excite"
+        self.log.append({"event": "lock", "t": float(t), "foot": new.name,
+                         "foot_position": q[new.rdofs].tolist(), "lean_deg": self.lean(q)})
+
+    def events(self, t_end: float) -> list:
+        n = int(math.floor(t_end * self.cfg.sample_rate + 1e-9))
+        T = 1.0 / self.cfg.sample_rate
+        evs = [StateEvent(self.landing_g, self.land, direction=-1, name="landing"),
+               StateEvent(self.release_g, self.release, direction=1, name="release"),
+               StateEvent(self.lock_g, self.lock, direction=0, name="lock")]
+        evs += [TimeEvent(k * T, self.sample, project=False, name="sample") for k in range(1, n + 1)]
+        return evs
+
+
+# ----------------------------------------------------------------------------- the model
+def build(cfg: FlippingRobot):
+    """The strip, its two latch units, gravity, damping and drag; returns (model, controller,
+    info)."""
+    from scipy.linalg import eigh
+    mat = Material(E=cfg.E, rho=cfg.rho, nu=0.33)
+    m = Model(dim=2)
+    mesh = straight_line([0.0, cfg.floor], [0.0, cfg.floor + cfg.length], cfg.elements)
+    # planar cable: bends about z, Iz = h b^3 / 12 with b along y: b = thickness (in plane)
+    sec = Section.rectangle(cfg.thickness, cfg.width)
+    body = m.add_mesh(mesh, material=mat, name="strip", section=sec)
+    n0, n1 = int(body.node_set("start")[0]), int(body.node_set("end")[0])
+    units = [_FootUnit(m, n0, "A"), _FootUnit(m, n1, "B")]
+    m.set_gravity([0.0, -cfg.g])
+    m.finalize()
+    # bending modes of the strip clamped at A (constant part, no gravity): the scalar problem
+    # (every eigenvalue of M, K_c = m (x) I, k (x) I is twofold, one per direction)
+    ms, ks = m.m_scalar.toarray(), m.k_scalar.toarray()
+    fixed = [m.scalar_index(n0, "r"), m.scalar_index(n0, "r_x")]
+    free = np.setdiff1d(np.arange(m.nscalar), fixed)
+    omega = np.sqrt(eigh(ks[np.ix_(free, free)], ms[np.ix_(free, free)], eigvals_only=True))
+    beta = 2.0 * cfg.damping_ratio / omega[0]
+    m.rayleigh = (0.0, beta)
+    if cfg.drag_cd > 0:
+        m.extra_forces.append(QuadraticDrag(m, ["strip"], cd=cfg.drag_cd, width=cfg.width,
+                                            rho_air=cfg.rho_air))
+    if cfg.contact_k > 0:
+        m.extra_forces.append(FloorContact(m, body.nodes, floor=cfg.floor, k=cfg.contact_k,
+                                           b=cfg.contact_b, mu=cfg.friction,
+                                           v_eps=cfg.friction_v_eps))
+    EI = cfg.E * sec.Iz
+    rhoA = cfg.rho * sec.A
+    omega_eb = 1.87510**2 * math.sqrt(EI / (rhoA * cfg.length**4))
+    ctl = RobotController(m, cfg, units)
+    q0, _ = m.initial_state()
+    ctl.start(q0)
+    # small perturbation: a horizontal velocity field growing like the static tip-load shape
+    s = m.node_positions(q0, body.nodes)[:, 1] - cfg.floor
+    xi = s / cfg.length
+    v0 = np.zeros(m.ndof)
+    shape = 0.5 * xi**2 * (3.0 - xi)
+    v0[m.dofs(body.nodes, ("r",), [0])] = cfg.perturbation * shape
+    v0[m.dofs(body.nodes, ("r_x",), [0])] = cfg.perturbation * 1.5 * xi * (2.0 - xi) / cfg.length
+    m.set_initial_velocity(v0)
+    info = {"EI_Nm2": EI, "mass_per_length_kg_m": rhoA, "mass_kg": rhoA * cfg.length,
+            "omega1_model_rad_s": float(omega[0]), "f1_model_Hz": float(omega[0] / (2 * math.pi)),
+            "f1_euler_bernoulli_Hz": omega_eb / (2 * math.pi),
+            "f2_model_Hz": float(omega[1] / (2 * math.pi)) if omega.size > 1 else float("nan"),
+            "rayleigh_beta_s": beta, "damping_ratio_mode1": cfg.damping_ratio,
+            "damping_ratio_mode2": beta * float(omega[1]) / 2 if omega.size > 1 else float("nan"),
+            "gravity_parameter_qL3_EI": rhoA * cfg.g * cfg.length**3 / EI,
+            "self_weight_buckling_qL3_EI": 7.837, "ndof": int(m.ndof)}
+    return m, ctl, body, info
+
+
+class _Power:
+    """Per-step powers for the energy balance, recorded by the callback and the actions."""
+
+    def __init__(self, model):
+        self.model = model
+        self.rows = []   # (t, P_constraint, P_damping, P_drag, tag) tag 'post' or 'pre'
+        self.integ = None
+
+    def forces(self, t, q, v, lam):
+        """Generalized forces on the strip: constraints ``-C_q^T lam``, structural damping
+        ``-D v``, and the extra forces (drag, floor)."""
+        m = self.model
+        fc = np.zeros(m.ndof)
+        if lam.size:
+            fc = -np.asarray(m.constraint_jacobian(t, q).T @ lam).reshape(-1)
+        D = m.damping_matrix()
+        fd = -np.asarray(D @ v).reshape(-1) if D is not None else np.zeros(m.ndof)
+        fa = np.zeros(m.ndof)
+        for ef in m.extra_forces:
+            fa += ef.force(t, q, v)
+        return fc, fd, fa
+
+    def record(self, st, tag):
+        self.rows.append((st.t, st.q.copy(), *self.forces(st.t, st.q, st.v, st.lam), tag))
+
+
+class _EventFilter:
+    """Results writer proxy: controller samples are not stored as events."""
+
+    def __init__(self, writer):
+        self.w = writer
+
+    def begin(self, *a, **k):
+        return self.w.begin(*a, **k)
+
+    def append(self, *a, **k):
+        return self.w.append(*a, **k)
+
+    def add_event(self, rec):
+        if rec.name != "sample":
+            self.w.add_event(rec)
+
+    def finish(self, *a, **k):
+        return self.w.finish(*a, **k)
+
+
+def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True):
+    """Build and run; returns ``(model, controller, body, info, solution, power_rows)``."""
+    m, ctl, body, info = build(cfg)
+    pw = _Power(m)
+    events = ctl.events(cfg.t_end)
+
+    # actions see the pre-restart state through the integrator (for the energy balance)
+    def wrap(fn):
+        def action(t, q, v):
+            if energy_terms and pw.integ is not None:
+                last = pw.rows[-1]
+                if not (last is not None and last[-1] == "pre" and last[0] == t):  # once per time
+                    pw.record(pw.integ.state, "pre")
+            return fn(t, q, v)
+        return action
+
+    for ev in events:
+        ev.action = wrap(ev.action)
+
+    def callback(integ):
+        pw.integ = integ
+        if energy_terms:
+            pw.record(integ.state, "post")
+
+    if energy_terms:
+        # initial state: the integrator is not yet available; keep the initial C_q
+        q_init, v_init = m.initial_state()
+        Cq_init = m.constraint_jacobian(0.0, q_init)
+        pw.rows.append(None)
+    w = _EventFilter(writer) if writer is not None else None
+    sol = simulate(m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+                   progress=progress, rho_inf=cfg.rho_inf, throw=False,
+                   start="consistent")
+    if energy_terms:
+        q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
+        _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
+        pw.rows[0] = (0.0, q0.copy(), -np.asarray(Cq_init.T @ l0).reshape(-1), fd, fa, "post")
+    return m, ctl, body, info, sol, pw.rows
+
+
+# ----------------------------------------------------------------------------- analysis
+def energy_balance(model, sol, rows) -> dict:
+    """Work of each force group over the run against the change of mechanical energy.
+
+    Per step, the work is ``(F_n + F_{n+1}) / 2 . (q_{n+1} - q_n)`` (at a sample or event the
+    left force is the one after the restart, the right force the one before it), which is
+    exact for the trapezoidal rule with forces linear over a step.  Velocity jumps at events
+    (inelastic catches and locks) are counted separately.  Returns the terms in J.
+    """
+    post = [r for r in rows if r[-1] == "post"]
+    pre = {r[0]: r for r in rows if r[-1] == "pre"}
+    W = np.zeros(3)
+    for a, b in zip(post[:-1], post[1:]):
+        right = pre.get(b[0], b)
+        dq = b[1] - a[1]
+        for k in range(3):
+            W[k] += 0.5 * float((a[2 + k] + right[2 + k]) @ dq)
+    M = model.mass()
+    jumps = 0.0
+    for ev in sol.events:
+        if ev.name == "sample" or not np.any(ev.velocity_jump):
+            continue
+        i = int(np.argmin(np.abs(sol.t - ev.t)))
+        vp = sol.v[i]
+        vm = vp - ev.velocity_jump
+        jumps += 0.5 * float(vp @ (M @ vp)) - 0.5 * float(vm @ (M @ vm))
+    dE = float(sol.energy[-1] - sol.energy[0])
+    resid = dE - (W.sum() + jumps)
+    scale = float(np.sum(np.abs(W)) + abs(jumps))
+    return {"delta_energy": dE, "work_constraints_drive": float(W[0]),
+            "dissipated_structural": float(-W[1]), "work_drag_and_floor": float(W[2]),
+            "impact_jumps": jumps, "residual": resid,
+            "residual_relative": resid / scale if scale > 0 else 0.0}
+
+
+def _shape(model, body, q, n=6):
+    pts = []
+    for kind, P in plots.body_surfaces(model, q, n):
+        pts.append(P.reshape(-1, P.shape[-1]))
+    return np.concatenate(pts)
+
+
+def _state_at(sol, t):
+    i = int(np.clip(np.searchsorted(sol.t, t), 0, len(sol.t) - 1))
+    if i > 0 and abs(sol.t[i - 1] - t) < abs(sol.t[i] - t):
+        i -= 1
+    return i
+
+
+def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
+    """The seed's Fig. 6: one panel per ``cfg.panel`` seconds, the strip every ``frame_dt``."""
+    plt = plots._mpl()
+    npan = max(1, int(math.ceil(sol.t[-1] / cfg.panel - 1e-9)))
+    ncol = min(3, npan)
+    nrow = int(math.ceil(npan / ncol))
+    A, B = ctl.units
+    allx = np.concatenate([sol.q[:, A.rdofs[0]], sol.q[:, B.rdofs[0]]])
+    xs = []
+    for k in range(npan):
+        for t in np.arange(k * cfg.panel, min((k + 1) * cfg.panel, sol.t[-1]) + 1e-9, cfg.frame_dt):
+            xs.append(_shape(model, body, sol.q[_state_at(sol, t)])[:, 0])
+    xs = np.concatenate(xs + [allx])
+    lo, hi = xs.min() - 0.03, xs.max() + 0.03
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.9 * nrow), squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    letters = "abcdefghijklmnop"
+    for k in range(nrow * ncol):
+        ax = axes[k // ncol][k % ncol]
+        if k >= npan:
+            ax.axis("off")
+            continue
+        t0, t1 = k * cfg.panel, min((k + 1) * cfg.panel, sol.t[-1])
+        times = np.arange(t0, t1 + 1e-9, cfg.frame_dt)
+        ax.axhline(cfg.floor, color="0.3", lw=1.2)
+        ax.fill_between([lo, hi], cfg.floor - 0.03, cfg.floor, color="0.85")
+        for j, t in enumerate(times):
+            q = sol.q[_state_at(sol, t)]
+            P = _shape(model, body, q)
+            c = cmap(0.9 * j / max(1, len(times) - 1))
+            ax.plot(P[:, 0], P[:, 1], color=c, lw=0.9, alpha=0.8)
+            ax.plot(q[B.rdofs[0]], q[B.rdofs[1]], "o", mfc="none", mec="b", ms=4, mew=0.8)
+            ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
+        evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
+        note = "; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs)
+        ax.set_title(f"({letters[k]}) {t0:.0f}-{t1:.0f} s" + (f"\n{note}" if note else ""), fontsize=9)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(cfg.floor - 0.03, cfg.floor + cfg.length + 0.03)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("X [m]", fontsize=8)
+        if k % ncol == 0:
+            ax.set_ylabel("Y [m]", fontsize=8)
+    fig.suptitle(f"flipping strip (seed Fig. 6): shapes every {cfg.frame_dt:g} s, light to dark; "
+                 "end B (initial tip) blue o, end A (initial foot) red square", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figure_drive(path, ctl, sol, cfg) -> Path:
+    plt = plots._mpl()
+    A, B = ctl.units
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    t = sol.t
+    for car in ctl.carriages:
+        t0 = car.segments[0][0]
+        # the carriage drives until the next carriage takes over (or the end)
+        later = [c.segments[0][0] for c in ctl.carriages if c.segments[0][0] > t0]
+        t1 = min(later) if later else t[-1]
+        tt = np.linspace(t0, t1, max(2, int((t1 - t0) * 2000)))
+        x, v, a = car.history(tt)
+        lab = f"carriage {car.name} (from {t0:.2f} s)"
+        axes[0].plot(tt, x - car.home, label=lab)
+        axes[1].plot(tt, v, label=lab)
+        axes[2].step(tt, a, where="post", lw=0.6, label=lab)
+    for ax, lim, name in ((axes[0], cfg.stroke, "x - x_home [m]"), (axes[1], cfg.v_max, "velocity [m/s]"),
+                          (axes[2], cfg.a_max, "acceleration [m/s^2]")):
+        ax.axhline(lim, color="k", ls=":", lw=0.8)
+        ax.axhline(-lim, color="k", ls=":", lw=0.8)
+        ax.set_ylabel(name)
+    axes[0].legend(fontsize=7, loc="upper left")
+    axes[3].plot(t, sol.q[:, B.rdofs[1]], "b", label="height of end B (initial tip)")
+    axes[3].plot(t, sol.q[:, A.rdofs[1]], "r", label="height of end A (initial foot)")
+    axes[3].axhline(cfg.floor, color="0.3", lw=0.8)
+    axes[3].set_ylabel("height [m]")
+    axes[3].set_xlabel("t [s]")
+    axes[3].legend(fontsize=7, loc="upper right")
+    colors = {"landing": "g", "release": "m", "lock": "c"}
+    for e in ctl.log:
+        for ax in axes:
+            ax.axvline(e["t"], color=colors.get(e["event"], "k"), ls="--", lw=0.8)
+        axes[3].text(e["t"], cfg.floor + cfg.length * 0.95, " " + e["event"], rotation=90, va="top",
+                     fontsize=7, color=colors.get(e["event"], "k"))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("ball-screw drive (limits dotted) and end heights; events dashed", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def animation(path, model, body, ctl, sol, cfg) -> Path:
+    plt = plots._mpl()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    A, B = ctl.units
+    times = np.arange(0.0, sol.t[-1] + 1e-9, 1.0 / cfg.gif_fps)
+    idx = [_state_at(sol, t) for t in times]
+    xs = np.concatenate([_shape(model, body, sol.q[i])[:, 0] for i in idx[::5]])
+    lo, hi = xs.min() - 0.05, xs.max() + 0.05
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+
+    def frame(j):
+        ax.cla()
+        q = sol.q[idx[j]]
+        P = _shape(model, body, q, 8)
+        ax.axhline(cfg.floor, color="0.3")
+        ax.plot(P[:, 0], P[:, 1], "k", lw=1.5)
+        ax.plot(q[B.rdofs[0]], q[B.rdofs[1]], "o", mfc="none", mec="b", ms=7)
+        ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=7)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(cfg.floor - 0.02, cfg.floor + cfg.length + 0.02)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {sol.t[idx[j]]:.2f} s", fontsize=9)
+        return []
+
+    anim = FuncAnimation(fig, frame, frames=len(times), blit=False)
+    path = Path(path)
+    anim.save(path, writer=PillowWriter(fps=cfg.gif_fps))
+    plt.close(fig)
+    return path
+
+
+def run(out="out/flipping-robot", *, config: FlippingRobot | None = None, progress=None, log=print,
+        **_ignored) -> dict:
+    """Simulate the robot and write ``robot.h5``, ``robot_panels.png``, ``robot_drive.png``,
+    ``robot.gif`` and ``summary.json`` into ``out``; returns the summary."""
+    from ..io.results import ResultsWriter
+    cfg = config or FlippingRobot()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    wall0 = time.perf_counter()
+    writer = ResultsWriter(out / "robot.h5")
+    try:
+        m, ctl, body, info, sol, rows = simulate_robot(cfg, writer=writer, progress=progress)
+    finally:
+        writer.close()
+    wall = time.perf_counter() - wall0
+    log(f"simulated {sol.t[-1]:.3f} s in {wall:.1f} s wall ({sol.stats['n_steps']} steps): {sol.message}")
+    for e in ctl.log:
+        log(f"  {e['event']:8s} t = {e['t']:.4f} s")
+    A, B = ctl.units
+    foot_positions = [0.0] + [e["new_foot_position"][0] for e in ctl.log if e["event"] == "release"]
+    eb = energy_balance(m, sol, rows)
+    allcars = [c.history(np.array([s[0] for s in c.segments])) for c in ctl.carriages]
+    drive = {"max_abs_excursion_m": max(float(np.max(np.abs(h[0] - c.home))) for h, c in zip(allcars, ctl.carriages)),
+             "max_abs_velocity_m_s": max(float(np.max(np.abs(np.array([s[2] for s in c.segments])))) for c in ctl.carriages),
+             "max_abs_acceleration_m_s2": max(float(np.max(np.abs(np.array([s[3] for s in c.segments])))) for c in ctl.carriages)}
+    summary = {
+        "example": "flipping-robot", "config": asdict(cfg), "model": info,
+        "events": ctl.log,
+        "flips": ctl.flips,
+        "foot_positions_x_m": foot_positions,
+        "distance_travelled_m": float(foot_positions[-1] - foot_positions[0]),
+        "final_positions": {"A": sol.q[-1, A.rdofs].tolist(), "B": sol.q[-1, B.rdofs].tolist()},
+        "energy": {"initial_J": float(sol.energy[0]), "final_J": float(sol.energy[-1]),
+                   "max_J": float(np.max(sol.energy)), "balance": eb},
+        "drive": drive,
+        "max_constraint_residual": float(sol.stats["max_constraint_residual"]),
+        "status": sol.message, "success": bool(sol.success),
+        "wall_time_s": wall, "steps": int(sol.stats["n_steps"]),
+    }
+    try:
+        import h5py
+        with h5py.File(out / "robot.h5", "a") as f:
+            g = f.require_group("robot")
+            for c in ctl.carriages:
+                g.create_dataset(f"carriage_{c.name}_{c.segments[0][0]:.4f}", data=np.array(c.segments))
+            g.attrs["summary"] = json.dumps({k: v for k, v in summary.items() if k != "config"})
+    except Exception as exc:  # pragma: no cover - results stay usable without the extra group
+        log(f"  (could not add the drive log to robot.h5: {exc})")
+    figs = [figure_panels(out / "robot_panels.png", m, body, ctl, sol, cfg),
+            figure_drive(out / "robot_drive.png", ctl, sol, cfg),
+            animation(out / "robot.gif", m, body, ctl, sol, cfg)]
+    summary["files"] = [str(p.name) for p in figs] + ["robot.h5", "summary.json"]
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    log(f"distance travelled by the foot: {summary['distance_travelled_m']:+.3f} m in {ctl.flips} flip(s); "
+        f"energy balance residual {eb['residual']:.2e} J ({eb['residual_relative']:.1e} of the work terms)")
+    log(f"wrote {out}/summary.json, robot_panels.png, robot_drive.png, robot.gif, robot.h5")
+    return summary

@@ -1,0 +1,135 @@
+"""The flipping-robot example (seed 3(2)): drive limits, C1 drive, self-excitation, the
+located landing and the latch, the energy balance."""
+import math
+
+import numpy as np
+import pytest
+
+from ancflex.reproduce import EXAMPLES
+from ancflex.reproduce.robot import (Carriage, FlippingRobot, energy_balance, limited_acceleration,
+                                     simulate_robot)
+
+
+def test_registered():
+    assert EXAMPLES["flipping-robot"][0] == "ancflex.reproduce.robot"
+
+
+def test_limited_acceleration_keeps_every_limit_and_c1():
+    """Random commands through the limiter: the carriage never leaves its stroke, velocity and
+    acceleration limits hold, and position/velocity are continuous at the sample times."""
+    rng = np.random.default_rng(0)
+    T, stroke, vmax, amax = 2e-3, 0.1, 1.0, 20.0
+    car = Carriage("A", 0.0)
+    t = 0.0
+    for k in range(5000):
+        x, v, _ = car.state(t)
+        a = limited_acceleration(rng.normal(0.0, 60.0), x, v, T, home=0.0, stroke=stroke,
+                                 v_max=vmax, a_max=amax)
+        car.command(t, a)
+        t += T
+    seg = np.array(car.segments)
+    assert np.max(np.abs(seg[:, 3])) <= amax + 1e-12
+    assert np.max(np.abs(seg[:, 2])) <= vmax + 1e-12
+    # within each segment |x| is maximal at an end or where v = 0: check a fine grid
+    tt = np.linspace(0.0, t, 200001)
+    x, v, a = car.history(tt)
+    assert np.max(np.abs(x)) <= stroke + 1e-12
+    assert np.max(np.abs(v)) <= vmax + 1e-12
+    # C1: the end of each segment equals the start of the next
+    for (t0, x0, v0, a0), (t1, x1, v1, _) in zip(seg[:-1], seg[1:]):
+        tau = t1 - t0
+        assert abs(x0 + v0 * tau + 0.5 * a0 * tau**2 - x1) < 1e-14
+        assert abs(v0 + a0 * tau - v1) < 1e-13
+    # the limiter did work: the stroke and the velocity limit were reached
+    assert np.max(np.abs(x)) > 0.9 * stroke and np.max(np.abs(v)) > 0.9 * vmax
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    """A short, strongly excited run: from rest plus a tip velocity perturbation, high gain, so
+    the tip lands within about a second (the example's default gain lands after 4 s)."""
+    cfg = FlippingRobot(gain=40.0, perturbation=0.05, t_end=1.25, latch_delay=0.1)
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False)
+    return cfg, m, ctl, sol, rows
+
+
+def test_short_run_succeeds(short_run):
+    cfg, m, ctl, sol, rows = short_run
+    assert sol.success, sol.message
+    assert [e["event"] for e in ctl.log][:2] == ["landing", "release"]
+
+
+def test_drive_within_limits_and_c1_at_samples(short_run):
+    cfg, m, ctl, sol, rows = short_run
+    T = 1.0 / cfg.sample_rate
+    for car in ctl.carriages:
+        seg = np.array(car.segments)
+        assert np.max(np.abs(seg[:, 3])) <= cfg.a_max + 1e-9
+        tt = np.linspace(seg[0, 0], sol.t[-1], 20001)
+        x, v, _ = car.history(tt)
+        assert np.max(np.abs(x - car.home)) <= cfg.stroke + 1e-12
+        assert np.max(np.abs(v)) <= cfg.v_max + 1e-12
+        for (t0, x0, v0, a0), (t1, x1, v1, _) in zip(seg[:-1], seg[1:]):
+            assert t1 - t0 <= T * (1 + 1e-9)
+            assert abs(x0 + v0 * (t1 - t0) + 0.5 * a0 * (t1 - t0) ** 2 - x1) < 1e-13
+            assert abs(v0 + a0 * (t1 - t0) - v1) < 1e-12
+    # the clamped foot follows its carriage in the discrete solution
+    A = ctl.units[0]
+    land = ctl.log[0]["t"]
+    car = ctl.carriages[0]
+    i = sol.t < land
+    x, _, _ = car.history(sol.t[i])
+    assert np.max(np.abs(sol.q[i, A.rdofs[0]] - x)) < 1e-12
+
+
+def test_self_excitation_grows_the_tip_amplitude(short_run):
+    """Peak tip deflection relative to the carriage over successive 0.15 s windows grows."""
+    cfg, m, ctl, sol, rows = short_run
+    A, B = ctl.units
+    land = ctl.log[0]["t"]
+    w = sol.q[:, B.rdofs[0]] - sol.q[:, A.rdofs[0]]
+    peaks = []
+    for t0 in np.arange(0.0, land - 0.15, 0.15):
+        sel = (sol.t >= t0) & (sol.t < t0 + 0.15)
+        peaks.append(np.max(np.abs(w[sel])))
+    assert len(peaks) >= 4
+    assert all(b > 0.95 * a for a, b in zip(peaks[:-1], peaks[1:]))   # grows window by window
+    # the perturbation alone (a free vibration at 2.8 Hz) has an amplitude of ~ v0 / omega_1
+    free = cfg.perturbation / 17.58
+    assert peaks[0] > free and peaks[-1] > 50 * free
+
+
+def test_landing_located_and_latch_holds(short_run):
+    cfg, m, ctl, sol, rows = short_run
+    A, B = ctl.units
+    ev = next(e for e in sol.events if e.name == "landing")
+    i = int(np.argmin(np.abs(sol.t - ev.t)))
+    assert abs(sol.t[i] - ev.t) < 1e-12
+    assert abs(sol.q[i, B.rdofs[1]] - cfg.floor) < 1e-8           # located to ~1e-9 s
+    assert sol.q[i - 1, B.rdofs[1]] > cfg.floor                     # the step before: above
+    # inelastic catch: the tip's velocity is zero after the event
+    assert np.max(np.abs(sol.v[i, B.rdofs])) < 1e-9
+    rel = [e for e in ctl.log if e["event"] == "release"][0]["t"]
+    assert rel == pytest.approx(ev.t + cfg.latch_delay, abs=1e-8)
+    held = (sol.t >= ev.t) & (sol.t < rel)
+    assert held.sum() > 50
+    pos = sol.q[i, B.rdofs]
+    assert np.max(np.abs(sol.q[held][:, B.rdofs] - pos)) < 1e-9
+    # after the release B is the clamped, driven foot: on the floor, following its carriage
+    car = ctl.carriages[1]
+    after = sol.t > rel
+    x, _, _ = car.history(sol.t[after])
+    assert np.max(np.abs(sol.q[after, B.rdofs[0]] - x)) < 1e-12
+    assert np.max(np.abs(sol.q[after, B.rdofs[1]] - pos[1])) < 1e-12
+
+
+def test_energy_balance(short_run):
+    """E(T) - E(0) = drive work + structural + drag/floor + impact jumps, to 2 % of the work
+    terms (the rest is the integrator's numerical dissipation and the trapezoidal quadrature
+    of the powers with the 1 ms step)."""
+    cfg, m, ctl, sol, rows = short_run
+    eb = energy_balance(m, sol, rows)
+    assert eb["work_constraints_drive"] > 0.1            # the drive pumped energy in
+    assert eb["dissipated_structural"] > 0
+    assert eb["impact_jumps"] < 0                          # inelastic catch loses energy
+    assert abs(eb["residual_relative"]) < 0.02, eb
