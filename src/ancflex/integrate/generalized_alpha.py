@@ -63,7 +63,7 @@ the last increment need not be small (one iteration for a linear system).
 **Start.**  The consistent accelerations solve ``[M C_q^T; C_q 0][\\dot v; lam] = [f;
 -zeta]`` (see :meth:`~ancflex.integrate.base.Integrator.consistent_accelerations`).  Arnold &
 Bruels (2007, sec. 4) show that ``a_0 = \\dot v_0`` leaves an ``O(h)`` error in
-``lambda`` and ``\\dot v`` (damped for ``rho_inf < 1``); with ``start='perturbed'`` (default)
+``lambda`` and ``\\dot v`` (damped for ``rho_inf < 1``); with ``start='perturbed'`` (default; restarts after events are always consistent)
 ``a_0 = \\dot v(t_0 + \\Delta_\\alpha h) + O(h^2)``, ``Delta_alpha = alpha_m - alpha_f``,
 computed as the consistent acceleration at the Taylor-extrapolated state
 ``(q_0 + \\tau v_0 + \\tau^2 \\dot v_0 / 2, v_0 + \\tau \\dot v_0)``, ``tau = Delta_alpha
@@ -161,11 +161,12 @@ class GeneralizedAlpha(Integrator):
                     rtol=self.rtol, atol=self.atol, linear_solver=self.linear_solver)
 
     # ------------------------------------------------------------------ start / restart
-    def _start_state(self, t, q, v) -> State:
+    def _start_state(self, t, q, v, perturbed: bool | None = None) -> State:
         a, lam = self.consistent_accelerations(t, q, v)
         acc = a
         tau = (self.alpha_m - self.alpha_f) * self.h_nominal
-        if self.start == "perturbed" and tau != 0.0:
+        perturbed = (self.start == "perturbed") if perturbed is None else perturbed
+        if perturbed and tau != 0.0:
             acc, _ = self.consistent_accelerations(t + tau, q + tau * v + 0.5 * tau * tau * a,
                                                    v + tau * a)
         st = State(t=t, q=q.copy(), v=v.copy(), a=a, lam=lam, extra={"acc": acc})
@@ -184,7 +185,9 @@ class GeneralizedAlpha(Integrator):
         self._active_version += 1
         self._lin = None
         self._linear_constraints = None
-        new = self._start_state(state.t, state.q, state.v)
+        # after an event the motion is not smooth (a latch, a new drive segment): the
+        # perturbed start would extrapolate across the jump; restart consistently
+        new = self._start_state(state.t, state.q, state.v, perturbed=False)
         new.h, new.n_newton = state.h, state.n_newton
         return new
 
