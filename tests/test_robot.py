@@ -1,13 +1,17 @@
 """The flipping-robot example (seed 3(2)): drive limits, C1 drive, self-excitation, the
 located landing and the latch, the energy balance."""
-import math
 
 import numpy as np
 import pytest
 
 from ancflex.reproduce import EXAMPLES
-from ancflex.reproduce.robot import (Carriage, FlippingRobot, energy_balance, limited_acceleration,
-                                     simulate_robot)
+from ancflex.reproduce.robot import (
+    Carriage,
+    FlippingRobot,
+    energy_balance,
+    limited_acceleration,
+    simulate_robot,
+)
 
 
 def test_registered():
@@ -48,7 +52,8 @@ def test_limited_acceleration_keeps_every_limit_and_c1():
 def short_run():
     """A short, strongly excited run: from rest plus a tip velocity perturbation, high gain, so
     the tip lands within about a second (the example's default gain lands after 4 s)."""
-    cfg = FlippingRobot(gain=40.0, perturbation=0.05, t_end=1.25, latch_delay=0.1)
+    cfg = FlippingRobot(controller="heuristic", gain=40.0, perturbation=0.05, t_end=1.25,
+                        latch_delay=0.1, landing_side=0)
     m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False)
     return cfg, m, ctl, sol, rows
 
@@ -133,3 +138,59 @@ def test_energy_balance(short_run):
     assert eb["dissipated_structural"] > 0
     assert eb["impact_jumps"] < 0                          # inelastic catch loses energy
     assert abs(eb["residual_relative"]) < 0.02, eb
+
+
+# ----------------------------------------------------------------------------- the designed law
+@pytest.fixture(scope="module")
+def design():
+    from ancflex.reproduce.robot import build
+    cfg = FlippingRobot()
+    m, ctl, body, info = build(cfg)
+    return cfg, m, ctl, info
+
+
+def test_linear_model_matches_the_full_model(design):
+    """Reduced (14 DOF, 22 states) linear model about the upright equilibrium under gravity:
+    first mode = the full plant's to 1e-4; damping ratio = the Rayleigh beta's at that mode."""
+    from ancflex.control import find_operating_point, linearize
+    from ancflex.reproduce.robot import design_plant
+    cfg, m, ctl, info = design
+    d = ctl.designs[0]
+    assert d.n_reduced == 14 and d.n_states == 22
+    A, B = ctl.units
+    full = design_plant(m, m, A, B)
+    ev = np.linalg.eigvals(linearize(full, find_operating_point(full)).A)
+    w1 = ev[ev.imag > 1e-6][np.argmin(np.abs(ev[ev.imag > 1e-6]))]
+    assert abs(d.omega1) == pytest.approx(abs(w1), rel=1e-4)
+    assert d.f1_Hz == pytest.approx(2.590, abs=2e-3)            # gravity: 2.797 Hz -> 2.590 Hz
+    # D = beta K_c: zeta = beta (phi' K_c phi) / (2 omega) ~ zeta_1 * omega_c / omega (gravity)
+    assert d.zeta1 == pytest.approx(cfg.damping_ratio * info["f1_model_Hz"] / d.f1_Hz, rel=2e-3)
+
+
+def test_designed_poles_are_placed(design):
+    """The sampled (ZOH 500 Hz) closed loop has the first pair at +growth_rate and the carriage
+    pair at -1.5 +- 1.5i; every other pole is stable."""
+    from ancflex.control.design import closed_loop_poles
+    cfg, m, ctl, info = design
+    d = ctl.designs[0]
+    p = closed_loop_poles(d.lin.to_control(), d.K[None, :], dt=1.0 / cfg.sample_rate)
+    for t in (complex(cfg.growth_rate, d.omega1.imag), complex(-cfg.carriage_poles[0], cfg.carriage_poles[1])):
+        assert np.min(np.abs(p - t)) < 1e-7
+    placed = np.r_[d.design.targets, d.design.targets.conj()]
+    rest = p[np.min(np.abs(p[:, None] - placed[None, :]), axis=1) > 1e-6]
+    assert rest.size == p.size - 4 and np.all(rest.real < 0)
+
+
+@pytest.mark.parametrize("reduced", [False, True])
+def test_nonlinear_growth_rate_is_the_designed_one(reduced):
+    """Nonlinear full (DAE, 52 coordinates) and reduced (14) runs under the designed law: the
+    tip-deflection envelope grows at the designed rate (1.5 1/s) within 3 % while small."""
+    from ancflex.control.design import growth_rate
+    cfg = FlippingRobot(t_end=1.2)
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False, energy_terms=False,
+                                                   reduced=reduced)
+    q = ctl.design_system.expand(sol.q) if reduced else sol.q
+    A, B = ctl.units
+    w = q[:, B.rdofs[0]] - q[:, A.rdofs[0]]
+    r, tp, pk = growth_rate(sol.t, w, 0.2, 1.2, 1.0 / ctl.designs[0].f1_Hz)
+    assert r == pytest.approx(cfg.growth_rate, rel=0.03)

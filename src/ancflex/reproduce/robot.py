@@ -40,6 +40,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -119,8 +120,10 @@ class FlippingRobot:
         regularisation velocity of its ``tanh`` law [m/s].
     landing_side : int
         +1: only a landing ahead of the foot (+X) is caught (the robot moves towards +X);
-        -1 behind; 0 either side.  *Assumed* 0: the floor latch catches the tip wherever it
-        lands.
+        -1 behind; 0 either side.  *Assumed* +1: with the designed law the inverted strip
+        swings its free end back over the old footprint; a latch that caught it there would
+        fold the strip flat on the floor (and the lock at ~88 degrees makes the integrator
+        spike), so only forward landings are caught.
     new_foot_lock : {"vertical", "landing"}
         How the new foot's rotation is locked after the old foot is released: "landing"
         (*assumed* default): at once, at the angle the tip has at the release (inelastic);
@@ -142,6 +145,23 @@ class FlippingRobot:
         Time span of one panel (seed: 1 s).
     gif_fps : int
         Animation frames per second (one frame per ``1 / gif_fps`` s of simulated time).
+    controller : {"designed", "heuristic"}
+        "designed" (default): output feedback ``a = -K y`` on ``y = [w, x - x_home, w_dot,
+        x_dot]`` with the gains placed on the reduced model's linearised, sampled (ZOH) state
+        equation (:func:`design_controller`); "heuristic": the saturated velocity feedback
+        ``gain``/``kp``/``kd`` above.  Both go through the same drive limiter.
+    growth_rate : float
+        Designed growth rate [1/s] of the first bending mode (the real part of its placed
+        closed-loop pair; the imaginary part is kept at the open loop's damped frequency).
+        *Assumed* 1.5 1/s: the tip amplitude doubles every 0.46 s.
+    carriage_poles : tuple of float
+        The placed carriage pair ``-sigma_c +- i omega_c`` [1/s] (*assumed* (1.5, 1.5):
+        0.34 Hz, damping ratio 0.71, far below the strip's 2.6 Hz).
+    design_modes : int
+        Craig-Bampton fixed-interface modes of the design model (boundary: the two end nodes).
+    redesign_on_lock : bool
+        At every new foot, linearise about that foot's own static equilibrium (clamped at its
+        lock angle) and place the same poles there (otherwise keep the upright gains).
     """
 
     length: float = 0.35
@@ -169,7 +189,7 @@ class FlippingRobot:
     friction: float = 0.5
     friction_v_eps: float = 0.01
     floor: float = 0.0
-    landing_side: int = 0
+    landing_side: int = 1
     new_foot_lock: str = "landing"
     max_flips: int = 10
     t_end: float = 6.0
@@ -178,6 +198,11 @@ class FlippingRobot:
     frame_dt: float = 0.05
     panel: float = 1.0
     gif_fps: int = 20
+    controller: str = "designed"
+    growth_rate: float = 1.5
+    carriage_poles: tuple = (1.5, 1.5)
+    design_modes: int = 3
+    redesign_on_lock: bool = True
 
 
 # ----------------------------------------------------------------------------- the drive
@@ -341,13 +366,120 @@ class _FootUnit:
         self.pin.release()
 
 
+# ----------------------------------------------------------------------------- the designed law
+@dataclass
+class RobotDesign:
+    """The designed law ``a = -K (y - y0)`` for one foot, and the linear model it rests on.
+
+    ``y = [w, x, w_dot, x_dot]``: ``w`` the horizontal position of the free end relative to
+    the clamped foot, ``x`` the carriage (foot) position; ``y0`` their values at the static
+    equilibrium.  ``design`` holds the placed and all closed-loop poles (continuous-time
+    rates of the ZOH-sampled loop), ``lin`` the linear model (reduced, constraints
+    eliminated, about the equilibrium under gravity).
+    """
+
+    K: np.ndarray
+    y0: np.ndarray
+    lin: object
+    design: object
+    foot: str
+    t: float
+    f1_Hz: float
+    zeta1: float
+    omega1: complex
+    n_reduced: int
+    n_states: int
+
+    def summary(self) -> dict:
+        d = self.design
+        return {"foot": self.foot, "t": self.t, "gains_w_x_wdot_xdot": self.K.ravel().tolist(),
+                "y0": self.y0.tolist(), "reduced_dof": self.n_reduced, "plant_states": self.n_states,
+                "open_loop_f1_Hz": self.f1_Hz, "open_loop_zeta1": self.zeta1,
+                "open_loop_mode1": [self.omega1.real, self.omega1.imag],
+                "placed_targets": [[z.real, z.imag] for z in d.targets],
+                "placed_poles": [[z.real, z.imag] for z in d.placed],
+                "closed_loop_poles_lowest": [[z.real, z.imag] for z in d.poles[:8]],
+                "max_real_part_unplaced": float(max(z.real for z in d.poles
+                                                    if min(abs(z - w) for w in np.r_[d.targets, d.targets.conj()]) > 1e-6)),
+                "newton_iterations": d.iterations}
+
+
+def design_plant(system, model: Model, foot: _FootUnit, tip: _FootUnit):
+    """The constraint-free state equation of the strip standing on ``foot`` (clamped, its
+    carriage acceleration the input), outputs ``[w, x, w_dot, x_dot]``."""
+    from ..control import ConstrainedPlant, DriveAcceleration, NodePosition, NodeVelocity
+    return ConstrainedPlant(system, inputs=[DriveAcceleration(model.dofs([foot.node], ("r",), [0]))],
+                            outputs=[NodePosition([tip.node], [0], relative_to=foot.node, name="w"),
+                                     NodePosition([foot.node], [0], name="x"),
+                                     NodeVelocity([tip.node], [0], relative_to=foot.node, name="wdot"),
+                                     NodeVelocity([foot.node], [0], name="xdot")])
+
+
+def straight_through_foot(model: Model, foot: _FootUnit, q: np.ndarray) -> np.ndarray:
+    """The strip straight and unstrained, through the clamped ``foot`` along its locked
+    tangent (the zero-gravity equilibrium of the clamped strip; the start of the load
+    stepping towards the equilibrium under gravity)."""
+    q0 = model.reference_coordinates()
+    nodes = np.arange(len(model.node_kinds))
+    ry = model.dofs(nodes, ("r",), [1])
+    s = q0[ry] - q0[ry].min()                       # arclength (reference: vertical strip)
+    sf = s[foot.node]
+    g = q[foot.gdofs]
+    gh = g / np.linalg.norm(g)
+    out = q.copy()
+    r_f = q[foot.rdofs]
+    for n, sn in zip(nodes, s, strict=True):
+        out[model.dofs([n], ("r",))] = r_f + (sn - sf) * gh
+        out[model.dofs([n], ("r_x",))] = g
+    return out
+
+
+def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit, tip: _FootUnit,
+                      *, t: float = 0.0, q: np.ndarray | None = None) -> RobotDesign:
+    """Place the first bending pair at ``growth_rate +- i omega_d`` (``omega_d`` the open
+    loop's damped frequency) and the carriage pair at ``-carriage_poles[0] +- i
+    carriage_poles[1]``, with the four gains of ``a = -K (y - y0)``, on the ZOH-sampled linear
+    model of ``system`` (the reduced strip) about its static equilibrium on ``foot``.
+
+    ``q`` (full coordinates, the foot's clamp active) starts the equilibrium search (default:
+    the system's initial state).
+    """
+    from ..control import find_operating_point, linearize
+    from ..control.design import place_output_feedback
+    plant = design_plant(system, model, foot, tip)
+    x_start = None
+    if q is not None:
+        qs = straight_through_foot(model, foot, q)
+        qs = system.project(qs) if hasattr(system, "project") else qs
+        x_start = plant.state(qs)
+    op = find_operating_point(plant, t=t, x_start=x_start)
+    lin = linearize(plant, op)
+    ev = np.linalg.eigvals(lin.A)
+    osc = ev[ev.imag > 1e-6]
+    w1 = complex(osc[np.argmin(np.abs(osc))])
+    sc, wc = cfg.carriage_poles
+    targets = [complex(cfg.growth_rate, w1.imag), complex(-sc, wc)]
+    # start: velocity feedback of w and a PD on the carriage near the targets (clear pairing)
+    K0 = np.array([[0.0, sc * sc + wc * wc, 2.0, 2.0 * sc]])
+    d = place_output_feedback(lin.to_control(), targets, K0, dt=1.0 / cfg.sample_rate)
+    y0 = np.asarray(lin.y0, dtype=float).copy()
+    y0[2:] = 0.0
+    return RobotDesign(K=d.K.ravel(), y0=y0, lin=lin, design=d, foot=foot.name, t=float(t),
+                       f1_Hz=abs(w1) / (2 * math.pi), zeta1=-w1.real / abs(w1), omega1=w1,
+                       n_reduced=int(system.ndof), n_states=int(plant.nstates))
+
+
 class RobotController:
     """The DSP: phase logic, the self-excitation law and the event actions."""
 
-    def __init__(self, model: Model, cfg: FlippingRobot, units: list[_FootUnit]):
+    def __init__(self, model: Model, cfg: FlippingRobot, units: list[_FootUnit], design_system=None):
         self.model = model
         self.cfg = cfg
         self.units = units
+        self.design_system = design_system       # the reduced model the law is designed on
+        self.designs: list[RobotDesign] = []
+        if cfg.controller not in ("designed", "heuristic"):
+            raise ValueError(f"controller must be 'designed' or 'heuristic', got {cfg.controller!r}")
         self.foot = 0                 # index of the unit that is the clamped, driven foot
         self.phase = "excite"         # 'excite' -> 'latched' -> (release) 'excite'
         self.t_release = math.inf
@@ -364,6 +496,21 @@ class RobotController:
         u = self.units[self.foot]
         u.clamp_here(0.0, q)
         self.carriages.append(u.carriage)
+        if self.cfg.controller == "designed":
+            self.designs.append(design_controller(self.cfg, self.design_system, self.model, u,
+                                                  self.tip_unit, t=0.0, q=q))
+
+    def command(self, t, q, v, x, xd) -> float:
+        """The law's commanded acceleration (before the drive limiter)."""
+        c = self.cfg
+        car = self.units[self.foot].carriage
+        wdot = float(v[self.tip_unit.rdofs[0]]) - xd
+        if c.controller == "designed":
+            d = self.designs[-1]
+            w = float(q[self.tip_unit.rdofs[0]]) - x
+            y = np.array([w, x, wdot, xd]) - d.y0
+            return -float(d.K @ y)
+        return c.a_max * -math.tanh(c.gain * wdot / c.a_max) - c.kp * (x - car.home) - c.kd * xd
 
     # -- signals
     def tip_height(self, t, q, v) -> float:
@@ -399,8 +546,7 @@ class RobotController:
         if self.phase == "excite" and self.tip_height(t, q, v) > c.arm_height:
             self.armed = True
         if self.phase == "excite" and self.flips < c.max_flips:
-            wdot = float(v[self.tip_unit.rdofs[0]]) - xd
-            a = -c.a_max * math.tanh(c.gain * wdot / c.a_max) - c.kp * (x - car.home) - c.kd * xd
+            a = self.command(t, q, v, x, xd)
         else:   # brake to rest and hold
             a = -xd / T
         a = limited_acceleration(a, x, xd, T, home=car.home, stroke=c.stroke, v_max=c.v_max,
@@ -441,6 +587,13 @@ class RobotController:
         else:
             self.phase = "swing"
 
+    def _reuse_design(self, t, q, unit) -> None:
+        """The previous gains about the new foot's present (not equilibrium) configuration."""
+        import dataclasses
+        d = self.designs[-1]
+        y0 = np.array([float(q[self.tip_unit.rdofs[0]] - q[unit.rdofs[0]]), float(q[unit.rdofs[0]]), 0.0, 0.0])
+        self.designs.append(dataclasses.replace(d, y0=y0, foot=unit.name, t=float(t)))
+
     def lock_g(self, t, q, v) -> float:
         """Lean of the new foot while it swings on its pin (+-1 when pointing down)."""
         if self.phase != "swing":
@@ -453,6 +606,16 @@ class RobotController:
         new.clamp_here(t, q)
         self.carriages.append(new.carriage)
         self.phase = "excite"
+        if self.cfg.controller == "designed":
+            if self.cfg.redesign_on_lock:
+                try:
+                    self.designs.append(design_controller(self.cfg, self.design_system, self.model,
+                                                          new, self.tip_unit, t=t, q=q))
+                except Exception as exc:   # keep the upright gains, say so
+                    self.log.append({"event": "redesign failed", "t": float(t), "error": str(exc)})
+                    self._reuse_design(t, q, new)
+            else:
+                self._reuse_design(t, q, new)
         self.log.append({"event": "lock", "t": float(t), "foot": new.name,
                          "foot_position": q[new.rdofs].tolist(), "lean_deg": self.lean(q)})
 
@@ -499,7 +662,13 @@ def build(cfg: FlippingRobot):
     EI = cfg.E * sec.Iz
     rhoA = cfg.rho * sec.A
     omega_eb = 1.87510**2 * math.sqrt(EI / (rhoA * cfg.length**4))
-    ctl = RobotController(m, cfg, units)
+    from ..reduction import reduce
+    reduced = None
+    if cfg.controller == "designed" or cfg.design_modes:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # the initial velocity field is projected
+            reduced = reduce(m, boundary=[n0, n1], modes=cfg.design_modes)
+    ctl = RobotController(m, cfg, units, design_system=reduced)
     q0, _ = m.initial_state()
     ctl.start(q0)
     # small perturbation: a horizontal velocity field growing like the static tip-load shape
@@ -518,6 +687,11 @@ def build(cfg: FlippingRobot):
             "damping_ratio_mode2": beta * float(omega[1]) / 2 if omega.size > 1 else float("nan"),
             "gravity_parameter_qL3_EI": rhoA * cfg.g * cfg.length**3 / EI,
             "self_weight_buckling_qL3_EI": 7.837, "ndof": int(m.ndof)}
+    if reduced is not None:
+        reduced._initial = None        # project the initial state with the velocity field
+        info["reduced_dof"] = int(reduced.ndof)
+    if ctl.designs:
+        info["design"] = ctl.designs[0].summary()
     return m, ctl, body, info
 
 
@@ -567,11 +741,32 @@ class _EventFilter:
         return self.w.finish(*a, **k)
 
 
-def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True):
-    """Build and run; returns ``(model, controller, body, info, solution, power_rows)``."""
+def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
+                   reduced: bool = False):
+    """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
+
+    ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
+    (``design_modes``; the two end nodes are its boundary, so latches and drives act on
+    physical coordinates) instead of the full model: the controller and the events see the
+    expanded full coordinates, ``solution.q`` holds the reduced ones (``red.expand``), and
+    the energy terms are not recorded.
+    """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
     events = ctl.events(cfg.t_end)
+    if reduced:
+        red = ctl.design_system
+        energy_terms = False
+
+        def expanded(fn):
+            def f(t, q, v):
+                return fn(t, red.expand(q), red.expand(v))
+            return f
+
+        for ev in events:
+            ev.action = expanded(ev.action)
+            if hasattr(ev, "g"):
+                ev.g = expanded(ev.g)
 
     # actions see the pre-restart state through the integrator (for the energy balance)
     def wrap(fn):
@@ -597,7 +792,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         Cq_init = m.constraint_jacobian(0.0, q_init)
         pw.rows.append(None)
     w = _EventFilter(writer) if writer is not None else None
-    sol = simulate(m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+    sol = simulate(ctl.design_system if reduced else m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent")
     if energy_terms:
