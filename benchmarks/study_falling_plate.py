@@ -507,9 +507,9 @@ def study(out: Path, jobs: int = 2, quick: bool = False, meshes=(2, 4), n_fine: 
     # ---- phase D (serial): 8x8 full runs (mesh context) and timing
     runner.close()
     print("\nphase D (serial, alone on the machine): mesh context and timing", flush=True)
-    timing = timing_part(R, st, collect_serial=lambda c: _serial(c, R, st, t_start),
-                         meshes=meshes, n_fine=n_fine, T_fine=T_fine, tensors=tensors,
-                         goal=goal)
+    timing_part(R, st, collect_serial=lambda c: _serial(c, R, st, t_start),
+              meshes=meshes, n_fine=n_fine, T_fine=T_fine, tensors=tensors,
+              goal=goal)
 
     # ---- context table
     ctx = context_part(R, st, meshes, n_fine, T, T_fine, Ts)

@@ -20,6 +20,7 @@ EXAMPLES: dict[str, tuple[str, str, str]] = {
 
 def get(name: str) -> Callable:
     import importlib
+
     from ..errors import InputError
     if name not in EXAMPLES:
         raise InputError(f"unknown example '{name}'; available: {', '.join(sorted(EXAMPLES))}")

@@ -5,7 +5,6 @@ import click
 
 from . import EXAMPLES, get
 
-
 _HELP = ("Reproduce one of the seed's examples with figures, results files and a JSON summary. "
          "NAME: " + "; ".join(f"{k}: {v[2]}" for k, v in sorted(EXAMPLES.items())) + ".")
 
@@ -18,8 +17,12 @@ _HELP = ("Reproduce one of the seed's examples with figures, results files and a
               help="Scenario file with the example's parameters (default: the built-in one).")
 @click.option("--t-end", type=float, default=None, help="Simulated time [s] (default: the example's).")
 @click.option("--quick", is_flag=True, help="Skip the context runs (sensitivity, Gauss rule, fine mesh).")
+@click.option("--controller", type=click.Choice(["designed", "heuristic"]), default=None,
+              help="flipping-robot: controller designed on the reduced state equation (default) "
+                   "or the heuristic self-excitation law.")
 @click.option("--progress/--no-progress", default=None, help="Progress bars (default: on a terminal).")
-def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | None, quick: bool, progress: bool | None) -> None:
+def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | None, quick: bool,
+              controller: str | None, progress: bool | None) -> None:
     fn = get(name)
     mod = __import__(fn.__module__, fromlist=["_"])
     cfg = mod.FallingPlate.from_scenario(scenario) if name == "falling-plate" else None
@@ -31,12 +34,16 @@ def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | N
             cfg.snapshot_times = [s for s in cfg.snapshot_times if s <= t_end] or [0.0, t_end]
         if quick:
             cfg.context = False
+    if controller is not None and name != "flipping-robot":
+        raise click.UsageError("--controller applies to flipping-robot only")
     if name == "falling-plate":
         fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
     elif name == "flipping-robot":
         if scenario is not None or quick:
             raise click.UsageError("--scenario and --quick do not apply to flipping-robot")
         rcfg = mod.FlippingRobot()
+        if controller is not None:
+            rcfg.controller = controller
         if t_end is not None:
             if not t_end > 0:
                 raise click.BadParameter("must be positive", param_hint="--t-end")
