@@ -48,7 +48,8 @@ def check(scenario: str) -> None:
         model = build_model(sc)
         system = build_system(sc, model)
     model.finalize()
-    click.echo(f"{sc.name}: {len(sc.bodies)} bodies, {model.ndof} coordinates, "
+    nb = len(model.bodies)
+    click.echo(f"{sc.name}: {nb} {'body' if nb == 1 else 'bodies'}, {model.ndof} coordinates, "
                f"{model.n_constraints()} constraint equations, "
                f"{sum(g.family.nel for g in model.groups)} elements: OK")
     if system is not model:
