@@ -1,0 +1,278 @@
+"""Experimental numba kernel for the plate's membrane force and tangent (issue 2).
+
+One fused pass per element (``prange`` over elements): gradients ``r_x, r_y`` at the
+``n x n`` Gauss points, Green-Lagrange strains and membrane forces, the force ``Q`` (16 x 3)
+and the 48 x 48 tangent
+
+    K_(ai)(bj) = sum_g sum_(alpha beta) N_(a,alpha) N_(b,beta) H^(alpha beta)_ij(g)
+
+by sum factorisation over the tensor Gauss grid (``y`` sum first, then ``x``), with the
+symmetry ``K_ab = K_ba^T`` used for the ``x`` sum (only rows ``ax <= bx`` are computed).
+The element tangent lives in the layout ``L[(ax bx), ij, (ay by)]`` (2304 entries).
+
+Two assembly variants, both adding into a CSR ``data`` array through a per-element slot map
+``slot[e, k]`` (CSR slot of local entry ``k``):
+
+* ``buffer``: the parallel kernel writes ``(nel, 2304)`` blocks, a serial numba loop scatters;
+* ``fused``: elements are colored so that no two elements of a color share a node; each
+  color is a ``prange`` whose iterations add straight into ``data`` (no intermediate array).
+
+Import this module only when numba is installed (``HAVE_NUMBA`` says whether it is).
+
+Status: experiment, not used by ``Plate``/``Model``.  Measured (benchmarks/bench_plate_compiled.py,
+numba 0.68.1, 2 shared vCPUs): assembled 1.7-2.0x faster than numpy at 16x16 ... 64x64 on one
+thread (~26-32 vs ~49 us/el), no gain from a second thread; below the 2x adoption bar.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from numba import njit, prange
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised when numba is absent
+    HAVE_NUMBA = False
+
+__all__ = ["HAVE_NUMBA", "CompiledPlateKernel", "element_coloring"]
+
+
+def element_coloring(conn: np.ndarray) -> list[np.ndarray]:
+    """Greedy coloring of elements: no two elements of a color share a scalar coordinate."""
+    conn = np.asarray(conn)
+    nel = conn.shape[0]
+    color = -np.ones(nel, dtype=np.int64)
+    used_by_node: dict[int, set] = {}
+    for e in range(nel):
+        taken = set()
+        for s in conn[e]:
+            taken |= used_by_node.get(int(s), set())
+        c = 0
+        while c in taken:
+            c += 1
+        color[e] = c
+        for s in conn[e]:
+            used_by_node.setdefault(int(s), set()).add(c)
+    return [np.flatnonzero(color == c).astype(np.int64) for c in range(color.max() + 1)] if nel else []
+
+
+if HAVE_NUMBA:
+
+    @njit(cache=True, fastmath=False)
+    def _element(e, X, grp, Dx, Dy, W, TY, TX, G0, cv, Qe, L):
+        """Force ``Qe`` (16, 3) and tangent ``L`` (16, 144) of element ``e``."""
+        t = grp[e]
+        n = TY.shape[2]
+        ng = n * n
+        c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
+        R = np.zeros((2, ng, 3))
+        for g in range(ng):
+            for a in range(16):
+                dx = Dx[t, g, a]
+                dy = Dy[t, g, a]
+                for i in range(3):
+                    R[0, g, i] += dx * X[e, a, i]
+                    R[1, g, i] += dy * X[e, a, i]
+        # strains, membrane forces, weighted stress-gradient products P and the H tensors
+        P = np.empty((2, ng, 3))
+        H = np.empty((4, ng, 9))
+        for g in range(ng):
+            w = W[t, g]
+            gxx = R[0, g, 0] * R[0, g, 0] + R[0, g, 1] * R[0, g, 1] + R[0, g, 2] * R[0, g, 2]
+            gyy = R[1, g, 0] * R[1, g, 0] + R[1, g, 1] * R[1, g, 1] + R[1, g, 2] * R[1, g, 2]
+            gxy = R[0, g, 0] * R[1, g, 0] + R[0, g, 1] * R[1, g, 1] + R[0, g, 2] * R[1, g, 2]
+            e1 = 0.5 * (gxx - G0[e, g, 0, 0])
+            e2 = 0.5 * (gyy - G0[e, g, 1, 1])
+            e3 = gxy - G0[e, g, 0, 1]
+            n1 = (c11 * e1 + c12 * e2) * w
+            n2 = (c12 * e1 + c22 * e2) * w
+            n3 = (c33 * e3) * w
+            for i in range(3):
+                P[0, g, i] = n1 * R[0, g, i] + n3 * R[1, g, i]
+                P[1, g, i] = n3 * R[0, g, i] + n2 * R[1, g, i]
+            for i in range(3):
+                xi = R[0, g, i] * w
+                yi = R[1, g, i] * w
+                for j in range(3):
+                    xj = R[0, g, j]
+                    yj = R[1, g, j]
+                    k = 3 * i + j
+                    H[0, g, k] = c11 * xi * xj + c33 * yi * yj
+                    H[1, g, k] = c12 * xi * yj + c33 * yi * xj
+                    H[2, g, k] = c33 * xi * yj + c12 * yi * xj
+                    H[3, g, k] = c33 * xi * xj + c22 * yi * yj
+            for i in range(3):
+                k = 4 * i
+                H[0, g, k] += n1
+                H[1, g, k] += n3
+                H[2, g, k] += n3
+                H[3, g, k] += n2
+        for a in range(16):
+            for i in range(3):
+                Qe[a, i] = 0.0
+        for g in range(ng):
+            for a in range(16):
+                dx = Dx[t, g, a]
+                dy = Dy[t, g, a]
+                for i in range(3):
+                    Qe[a, i] += dx * P[0, g, i] + dy * P[1, g, i]
+        # y sum: Z[p gx, ij*16 + (ay by)] = sum_gy H[p, gx gy, ij] TY[p, gy, (ay by)]
+        Z = np.zeros((4 * n, 144))
+        for p in range(4):
+            for gx in range(n):
+                Zr = Z[p * n + gx]
+                for gy in range(n):
+                    Hg = H[p, gx * n + gy]
+                    ty = TY[t, p, gy]
+                    for ij in range(9):
+                        h = Hg[ij]
+                        o = ij * 16
+                        for s in range(16):
+                            Zr[o + s] += h * ty[s]
+        # x sum for rows ax <= bx: L[(ax bx), :] = sum_(p gx) TX[(ax bx), p gx] Z[p gx, :]
+        for ax in range(4):
+            for bx in range(ax, 4):
+                row = ax * 4 + bx
+                Lr = L[row]
+                tx = TX[t, row]
+                for k in range(144):
+                    Lr[k] = 0.0
+                for r in range(4 * n):
+                    c = tx[r]
+                    Zr = Z[r]
+                    for k in range(144):
+                        Lr[k] += c * Zr[k]
+        # mirror: L[(bx ax), (j i), (by ay)] = L[(ax bx), (i j), (ay by)]
+        for ax in range(4):
+            for bx in range(ax + 1, 4):
+                src = ax * 4 + bx
+                dst = bx * 4 + ax
+                for i in range(3):
+                    for j in range(3):
+                        for ay in range(4):
+                            for by in range(4):
+                                L[dst, (3 * j + i) * 16 + by * 4 + ay] = L[src, (3 * i + j) * 16 + ay * 4 + by]
+
+    @njit(cache=True, parallel=True, fastmath=False)
+    def _kernel_buffer(X, grp, Dx, Dy, W, TY, TX, G0, cv, Q, K):
+        """Parallel: Q (nel, 16, 3), K (nel, 16, 144)."""
+        for e in prange(X.shape[0]):
+            _element(e, X, grp, Dx, Dy, W, TY, TX, G0, cv, Q[e], K[e])
+
+    @njit(cache=True, fastmath=False)
+    def _scatter(K, slot, data, Q, conn, Qg):
+        """Serial: data[slot[e, k]] += K[e, k]; Qg[conn[e, a]] += Q[e, a]."""
+        nel = K.shape[0]
+        for e in range(nel):
+            for k in range(K.shape[1]):
+                data[slot[e, k]] += K[e, k]
+            for a in range(16):
+                c = conn[e, a]
+                for i in range(3):
+                    Qg[c, i] += Q[e, a, i]
+
+    @njit(cache=True, parallel=True, fastmath=False)
+    def _kernel_fused(X, grp, Dx, Dy, W, TY, TX, G0, cv, colors, starts, slot, data, conn, Qg):
+        """Colored, parallel within a color; adds straight into ``data`` and ``Qg``."""
+        for c in range(starts.size - 1):
+            lo = starts[c]
+            for m in prange(starts[c + 1] - lo):
+                e = colors[lo + m]
+                Qe = np.empty((16, 3))
+                L = np.empty((16, 144))
+                _element(e, X, grp, Dx, Dy, W, TY, TX, G0, cv, Qe, L)
+                for r in range(16):
+                    for k in range(144):
+                        data[slot[e, r * 144 + k]] += L[r, k]
+                for a in range(16):
+                    s = conn[e, a]
+                    for i in range(3):
+                        Qg[s, i] += Qe[a, i]
+
+
+def local_to_block_index() -> np.ndarray:
+    """For each local entry ``(ax bx, ij, ay by)`` its flat index in a (16, 16, 3, 3) block."""
+    from .plate import KIND_SLOPES, NODE_CORNERS
+    A = np.empty((4, 4), dtype=np.int64)       # (ax, ay) -> shape function a (node-major)
+    a = 0
+    for ix, iy in NODE_CORNERS:
+        for sx, sy in KIND_SLOPES:
+            A[2 * ix + sx, 2 * iy + sy] = a
+            a += 1
+    out = np.empty((16, 9, 16), dtype=np.int64)
+    for ax in range(4):
+        for bx in range(4):
+            for ij in range(9):
+                for ay in range(4):
+                    for by in range(4):
+                        out[ax * 4 + bx, ij, ay * 4 + by] = (A[ax, ay] * 16 + A[bx, by]) * 9 + ij
+    return out.ravel()
+
+
+class CompiledPlateKernel:
+    """Tables of a :class:`~ancflex.elements.plate.Plate` packed for the numba kernels."""
+
+    def __init__(self, plate):
+        if not HAVE_NUMBA:
+            raise ImportError("numba is not installed: pip install 'ancflex[fast]'")
+        T0 = plate._tables[0]
+        n = T0.n
+        ng = n * n
+        self.nel = plate.nel
+        self.grp = np.ascontiguousarray(plate._group, dtype=np.int64)
+        nt = len(plate._tables)
+        self.Dx = np.empty((nt, ng, 16))
+        self.Dy = np.empty((nt, ng, 16))
+        self.W = np.empty((nt, ng))
+        self.TY = np.empty((nt, 4, n, 16))
+        self.TX = np.empty((nt, 16, 4 * n))
+        for k, T in enumerate(plate._tables):
+            self.Dx[k] = T.Dn2[:ng]
+            self.Dy[k] = T.Dn2[ng:]
+            self.W[k] = T.W
+            self.TY[k] = T.TYt.transpose(0, 2, 1)
+            self.TX[k] = T.TXf
+        self.G0 = np.ascontiguousarray(plate._G0)
+        C = plate.C
+        self.cv = np.array([C[0, 0], C[0, 1], C[1, 1], C[2, 2]])
+        self.local_index = local_to_block_index()
+
+    # -- element level ---------------------------------------------------------------------
+    def force_and_local_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` (nel, 16, 3) and the tangent in the local layout (nel, 2304)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        Q = np.empty((self.nel, 16, 3))
+        K = np.empty((self.nel, 16, 144))
+        _kernel_buffer(X, self.grp, self.Dx, self.Dy, self.W, self.TY, self.TX, self.G0, self.cv, Q, K)
+        return Q, K.reshape(self.nel, 2304)
+
+    def force_and_tangent_blocks(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` and the tangent as (nel, 16, 16, 3, 3) blocks (for checks; reorders a copy)."""
+        Q, K = self.force_and_local_tangent(X)
+        B = np.empty((self.nel, 2304))
+        B[:, self.local_index] = K
+        return Q, B.reshape(self.nel, 16, 16, 3, 3)
+
+    # -- assembly ----------------------------------------------------------------------------
+    def slot_map(self, block_slot: np.ndarray) -> np.ndarray:
+        """Per-element CSR slots of the local layout from the slots of the (nel, 16, 16, 3, 3)
+        block layout."""
+        return np.ascontiguousarray(block_slot.reshape(self.nel, 2304)[:, self.local_index], dtype=np.int64)
+
+    def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
+        self.slot = self.slot_map(block_slot)
+        self.conn = np.ascontiguousarray(conn, dtype=np.int64)
+        cols = element_coloring(self.conn)
+        self.colors = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+        self.starts = np.cumsum([0] + [c.size for c in cols]).astype(np.int64)
+
+    def assemble_buffer(self, X: np.ndarray, data: np.ndarray, Qg: np.ndarray) -> None:
+        """Adds the tangent into ``data`` and the force into ``Qg`` (nscalar, 3): parallel
+        element kernel into a (nel, 2304) buffer, then a serial scatter."""
+        Q, K = self.force_and_local_tangent(X)
+        _scatter(K, self.slot, data, Q, self.conn, Qg)
+
+    def assemble_fused(self, X: np.ndarray, data: np.ndarray, Qg: np.ndarray) -> None:
+        """As :meth:`assemble_buffer`, colored, adding straight into ``data`` and ``Qg``."""
+        X = np.ascontiguousarray(X, dtype=float)
+        _kernel_fused(X, self.grp, self.Dx, self.Dy, self.W, self.TY, self.TX, self.G0, self.cv,
+                      self.colors, self.starts, self.slot, data, self.conn, Qg)

@@ -1,0 +1,108 @@
+"""The experimental numba plate kernel (src/ancflex/elements/_plate_compiled.py) against numpy.
+
+Skipped when numba is not installed (it is an optional, experimental dependency; CI does not
+install it).
+"""
+import numpy as np
+import pytest
+
+pytest.importorskip("numba", reason="numba not installed: the compiled plate kernel is optional")
+
+from ancflex import Material, Model, rectangular_plate
+from ancflex.elements._plate_compiled import CompiledPlateKernel, element_coloring
+from ancflex.elements.plate import KIND_SLOPES, NODE_CORNERS, Plate
+
+MAT = Material(E=1e5, rho=7810.0, nu=0.3)
+
+
+def rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def model(nx, ny, Lx=0.3, Ly=0.2, **kw):
+    m = Model(3)
+    m.add_mesh(rectangular_plate(Lx, Ly, nx, ny), material=MAT, thickness=0.01, **kw)
+    m.dense_tangent = False
+    m.finalize()
+    return m
+
+
+@pytest.mark.parametrize("nx, ny, quadrature", [(1, 1, 7), (3, 2, 7), (5, 4, 7), (3, 2, 5)])
+def test_force_and_tangent_match_numpy(rng, nx, ny, quadrature):
+    m = model(nx, ny, quadrature=quadrature)
+    g = m.groups[0]
+    ck = CompiledPlateKernel(g.family)
+    for amp in (1e-3, 3e-2):
+        q = m.reference_coordinates() + amp * rng.standard_normal(m.ndof)
+        X = q.reshape(m.nscalar, 3)[g.scalar_conn]
+        Q0, K0 = g.family.nonlinear_force_and_tangent_blocks(X)
+        Q1, K1 = ck.force_and_tangent_blocks(X)
+        assert rel(Q1, Q0) < 1e-12
+        assert rel(K1, K0) < 1e-12
+
+
+def flat_elements(sizes, rng, amp=0.02):
+    """Reference (flat, unit gradients) and randomly deformed coordinates of elements of the
+    given sizes."""
+    X0 = np.zeros((len(sizes), 16, 3))
+    for e, (a, b) in enumerate(sizes):
+        for node, (ix, iy) in enumerate(NODE_CORNERS):
+            for kind, (sx, sy) in enumerate(KIND_SLOPES):
+                v = X0[e, 4 * node + kind]
+                if (sx, sy) == (0, 0):
+                    v[:2] = ix * a, iy * b
+                elif (sx, sy) == (1, 0):
+                    v[0] = 1.0
+                elif (sx, sy) == (0, 1):
+                    v[1] = 1.0
+    return X0, X0 + amp * rng.standard_normal(X0.shape)
+
+
+def test_non_uniform_element_sizes(rng):
+    sizes = np.array([[0.1, 0.2], [0.3, 0.05], [0.1, 0.2], [0.25, 0.25], [0.3, 0.05]])
+    X0, X = flat_elements(sizes, rng)
+    p = Plate(X0, sizes, MAT, 0.01)
+    assert len(p._tables) == 3
+    ck = CompiledPlateKernel(p)
+    Q0, K0 = p.nonlinear_force_and_tangent_blocks(X)
+    Q1, K1 = ck.force_and_tangent_blocks(X)
+    assert rel(Q1, Q0) < 1e-12
+    assert rel(K1, K0) < 1e-12
+
+
+def test_tangent_is_symmetric(rng):
+    m = model(2, 2)
+    g = m.groups[0]
+    X = (m.reference_coordinates() + 0.03 * rng.standard_normal(m.ndof)).reshape(m.nscalar, 3)[g.scalar_conn]
+    _, K = CompiledPlateKernel(g.family).force_and_tangent_blocks(X)
+    K = K.transpose(0, 1, 3, 2, 4).reshape(-1, 48, 48)
+    assert np.abs(K - K.transpose(0, 2, 1)).max() < 1e-13 * np.abs(K).max()
+
+
+def test_coloring_separates_elements():
+    m = model(6, 5)
+    conn = m.groups[0].scalar_conn
+    cols = element_coloring(conn)
+    assert sorted(np.concatenate(cols).tolist()) == list(range(conn.shape[0]))
+    assert len(cols) == 4                      # a structured quad mesh: 2 x 2 checkerboard
+    for c in cols:
+        s = conn[c].ravel()
+        assert np.unique(s).size == s.size
+
+
+@pytest.mark.parametrize("variant", ["buffer", "fused"])
+def test_assembly_matches_model(rng, variant):
+    m = model(5, 4)
+    g = m.groups[0]
+    ck = CompiledPlateKernel(g.family)
+    block_slot = np.empty(g.csr_map.size, dtype=np.int64)
+    block_slot[g.family.native_order()] = g.csr_map
+    ck.set_assembly(block_slot, g.scalar_conn)
+    q = m.reference_coordinates() + 0.02 * rng.standard_normal(m.ndof)
+    F0, K0 = m.internal_force_and_tangent(q)
+    data = np.zeros(K0.data.size)
+    Qg = np.zeros((m.nscalar, 3))
+    getattr(ck, f"assemble_{variant}")(q.reshape(m.nscalar, 3)[g.scalar_conn], data, Qg)
+    F1 = m._Kc_mv @ (q - m.q_ref) + Qg.ravel()
+    assert rel(F1, F0) < 1e-12
+    assert rel(data + m._Kc_csr_data, K0.data) < 1e-12
