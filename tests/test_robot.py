@@ -194,3 +194,54 @@ def test_nonlinear_growth_rate_is_the_designed_one(reduced):
     w = q[:, B.rdofs[0]] - q[:, A.rdofs[0]]
     r, tp, pk = growth_rate(sol.t, w, 0.2, 1.2, 1.0 / ctl.designs[0].f1_Hz)
     assert r == pytest.approx(cfg.growth_rate, rel=0.03)
+
+
+# ----------------------------------------------------------------------------- repeated flips
+@pytest.fixture(scope="module")
+def walking():
+    """The default mechanism (wrist turns the new foot upright, designed law redesigned
+    there), with a faster designed growth (4 1/s instead of 1.5) so two flips fit in 3.25 s."""
+    from ancflex.reproduce.robot import wrist_report
+    cfg = FlippingRobot(growth_rate=4.0, t_end=3.25)
+    assert cfg.new_foot_lock == "wrist" and cfg.landing_side == 1
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False)
+    return cfg, m, ctl, sol, rows, wrist_report(ctl, rows, cfg)
+
+
+def test_two_located_landings_ahead_of_the_previous_foot(walking):
+    cfg, m, ctl, sol, rows, wrist = walking
+    assert sol.success, sol.message
+    lands = [e for e in ctl.log if e["event"] == "landing"]
+    assert len(lands) >= 2, ctl.log
+    feet = [0.0]
+    for k, e in enumerate(lands):
+        unit = next(u for u in ctl.units if u.name == e["unit"])
+        # the landing is located: the landing end is on the floor at the event time
+        i = int(np.argmin(np.abs(sol.t - e["t"])))
+        assert abs(sol.t[i] - e["t"]) < 1e-12
+        assert abs(sol.q[i, unit.rdofs[1]] - cfg.floor) < 1e-8
+        assert sol.q[i - 1, unit.rdofs[1]] > cfg.floor
+        # ahead of the previous foot (where it was released / started), by most of a length
+        assert e["tip"][0] - feet[-1] > 0.2, (k, e, feet)
+        feet.append(e["tip"][0])
+    assert feet[2] > 0.5                     # two flips: more than 0.5 m forward
+    # every wrist turn ends upright, rest to rest, at a moderate torque and rate
+    ends = [e for e in ctl.log if e["event"] == "wrist"]
+    assert ends and all(abs(e["lean_deg"] - cfg.wrist_lean_deg) < 1e-6 for e in ends)
+    for turn in wrist["turns"]:
+        assert 0.0 < turn["peak_abs_torque_Nm"] < 1.0
+        assert turn["peak_rate_rad_s"] < 10.0
+
+
+def test_walking_run_keeps_limits_and_energy(walking):
+    cfg, m, ctl, sol, rows, wrist = walking
+    for car in ctl.carriages:
+        seg = np.array(car.segments)
+        assert np.max(np.abs(seg[:, 3])) <= cfg.a_max + 1e-9
+        tt = np.linspace(seg[0, 0], sol.t[-1], 20001)
+        x, v, _ = car.history(tt)
+        assert np.max(np.abs(x - car.home)) <= cfg.stroke + 1e-12
+        assert np.max(np.abs(v)) <= cfg.v_max + 1e-12
+    assert np.max(sol.energy) < 1.0          # no integrator spike (cf. docs/robot.md)
+    eb = energy_balance(m, sol, rows)
+    assert abs(eb["residual_relative"]) < 0.02, eb

@@ -13,8 +13,10 @@ the reasons are in ``docs/robot.md``.  The mechanism on the new foot is our assu
 seed only says the inverted strip "is excited again"): **every latch is a clamp-and-drive
 unit like the first one**.  The tip pin is caught as a pin (position fixed, rotation free);
 when the old foot is released (phase 4) the new latch also locks the rotation (at the angle
-the tip has then; an inelastic lock of the rotation, energy loss recorded) and its own
-carriage takes over the self-excitation.
+the tip has then; an inelastic lock of the rotation, energy loss recorded), a wrist in the
+latch turns the clamped end upright (a prescribed rest-to-rest turn, ``wrist_time``), and its
+own carriage takes over the self-excitation with the law designed again on the upright
+strip.  The free end then lands ahead of the new foot again: the robot keeps flipping.
 
 Drive and controller
 --------------------
@@ -124,17 +126,29 @@ class FlippingRobot:
         swings its free end back over the old footprint; a latch that caught it there would
         fold the strip flat on the floor (and the lock at ~88 degrees makes the integrator
         spike), so only forward landings are caught.
-    new_foot_lock : {"vertical", "landing"}
-        How the new foot's rotation is locked after the old foot is released: "landing"
-        (*assumed* default): at once, at the angle the tip has at the release (inelastic);
-        "vertical": the pin stays free to rotate while the released strip springs up, and a
-        ratchet locks the rotation when the strip passes through the upright at that end (a
-        located state event).  With our parameters the strip never gets upright on its pin
-        (it falls back onto the floor), so "vertical" stops the robot after one flip.
+    new_foot_lock : {"wrist", "landing", "vertical"}
+        How the new foot's rotation is locked after the old foot is released.  "wrist"
+        (*assumed* default): the latch clamps the rotation at once (at the angle the tip has
+        at the release, an inelastic lock) and then a wrist in the latch turns the clamped
+        tangent, rest to rest, to ``wrist_lean_deg`` from the upright in ``wrist_time``
+        (quintic profile, C2; the carriage holds meanwhile); then the law is designed again
+        there and the carriage excites the strip.  "landing": lock at the landing angle and
+        excite from there (the strip leans back ~60 degrees over its old footprint and, with
+        our parameters, never lands ahead again).  "vertical": the pin stays free to rotate
+        while the released strip springs up, and a ratchet locks the rotation when the strip
+        passes through the upright at that end (a located state event); with our parameters
+        the strip never gets upright on its pin, so it stops after one flip.
+    wrist_time : float
+        Duration of the wrist turn [s] (*assumed* 0.3 s: about 60 degrees at a peak rate of
+        6.2 rad/s; the measured peak torque is in ``summary.json``, ``wrist``).
+    wrist_lean_deg : float
+        Lean of the new foot after the wrist turn [deg from the upright, + towards +X]
+        (*assumed* 0: the strip stands upright, as at the start).
     max_flips : int
         Stop exciting after this many flips (the carriage then holds).
     t_end : float
-        Simulated time (seed Fig. 6: six 1 s panels, 6 s).
+        Simulated time (*assumed* 9.25 s: three flips; the seed's Fig. 6 shows six 1 s
+        panels, 6 s, and one flip).
     h : float
         Time step (*assumed* 1e-3 s = half the sample period).
     rho_inf : float
@@ -190,9 +204,11 @@ class FlippingRobot:
     friction_v_eps: float = 0.01
     floor: float = 0.0
     landing_side: int = 1
-    new_foot_lock: str = "landing"
+    new_foot_lock: str = "wrist"
+    wrist_time: float = 0.3
+    wrist_lean_deg: float = 0.0
     max_flips: int = 10
-    t_end: float = 6.0
+    t_end: float = 9.25
     h: float = 1e-3
     rho_inf: float = 0.9
     frame_dt: float = 0.05
@@ -347,11 +363,42 @@ class _FootUnit:
                                           name=f"{name} clamp+drive")
         self.clamp.active = False
         model.add_constraint(self.clamp)
+        self.wrist = None     # (t0, T, phi0, phi1, |g|): a prescribed turn of the locked tangent
 
     def _motion(self, t):
         x, v, a = self.carriage.state(t)
-        return (np.array([x, self._y, self._g[0], self._g[1]]), np.array([v, 0.0, 0.0, 0.0]),
-                np.array([a, 0.0, 0.0, 0.0]))
+        g, gd, gdd = self._g, np.zeros(2), np.zeros(2)
+        if self.wrist is not None:
+            t0, T, p0, p1, mag = self.wrist
+            tau = min(max((t - t0) / T, 0.0), 1.0)
+            # quintic smoothstep: rest to rest, C2 (no jump of the prescribed acceleration)
+            s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+            sd = 30.0 * tau * tau * (1.0 - tau) ** 2 / T
+            sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2
+            dp = p1 - p0
+            phi, pd, pdd = p0 + dp * s, dp * sd, dp * sdd
+            e = np.array([math.cos(phi), math.sin(phi)])
+            n = np.array([-math.sin(phi), math.cos(phi)])
+            g = mag * e
+            gd = mag * pd * n
+            gdd = mag * (pdd * n - pd * pd * e)
+        return (np.array([x, self._y, g[0], g[1]]), np.array([v, 0.0, gd[0], gd[1]]),
+                np.array([a, 0.0, gdd[0], gdd[1]]))
+
+    def start_wrist(self, t: float, T: float, lean_deg: float, sgn: float) -> None:
+        """Turn the locked tangent from its present direction to ``lean_deg`` from the
+        upright (``sgn`` = +1 at A, whose tangent points into the strip, -1 at B) in ``T``."""
+        mag = float(np.linalg.norm(self._g))
+        p0 = math.atan2(self._g[1], self._g[0])
+        lean = math.radians(lean_deg)
+        p1 = math.atan2(sgn * math.cos(lean), sgn * math.sin(lean))
+        p1 = p0 + (p1 - p0 + math.pi) % (2.0 * math.pi) - math.pi      # the short way round
+        self.wrist = (float(t), float(T), p0, p1, mag)
+
+    def finish_wrist(self) -> None:
+        t0, T, p0, p1, mag = self.wrist
+        self._g = mag * np.array([math.cos(p1), math.sin(p1)])
+        self.wrist = None
 
     def clamp_here(self, t: float, q: np.ndarray) -> None:
         """Lock position and rotation at their current values; the carriage starts at rest."""
@@ -360,8 +407,10 @@ class _FootUnit:
         self._g = q[self.gdofs].copy()
         self.pin.release()
         self.clamp.active = True
+        self.wrist = None
 
     def release(self) -> None:
+        self.wrist = None
         self.clamp.active = False
         self.pin.release()
 
@@ -478,6 +527,9 @@ class RobotController:
         self.units = units
         self.design_system = design_system       # the reduced model the law is designed on
         self.designs: list[RobotDesign] = []
+        if cfg.new_foot_lock not in ("landing", "vertical", "wrist"):
+            raise ValueError(f"new_foot_lock must be 'landing', 'vertical' or 'wrist', got {cfg.new_foot_lock!r}")
+        self.t_wrist_end = math.inf
         if cfg.controller not in ("designed", "heuristic"):
             raise ValueError(f"controller must be 'designed' or 'heuristic', got {cfg.controller!r}")
         self.foot = 0                 # index of the unit that is the clamped, driven foot
@@ -545,6 +597,8 @@ class RobotController:
         T = 1.0 / c.sample_rate
         if self.phase == "excite" and self.tip_height(t, q, v) > c.arm_height:
             self.armed = True
+        if self.phase == "wrist" and t >= self.t_wrist_end - 1e-12:
+            self.end_wrist(t, q, v)
         if self.phase == "excite" and self.flips < c.max_flips:
             a = self.command(t, q, v, x, xd)
         else:   # brake to rest and hold
@@ -582,7 +636,7 @@ class RobotController:
         self.log.append({"event": "release", "t": float(t), "released": old.name, "new_foot": new.name,
                          "new_foot_position": q[new.rdofs].tolist(),
                          "new_foot_lean_deg": self.lean(q, new)})
-        if self.cfg.new_foot_lock == "landing":
+        if self.cfg.new_foot_lock in ("landing", "wrist"):
             self.lock(t, q, v)
         else:
             self.phase = "swing"
@@ -605,6 +659,28 @@ class RobotController:
         new = self.units[self.foot]
         new.clamp_here(t, q)
         self.carriages.append(new.carriage)
+        if self.cfg.new_foot_lock == "wrist":
+            sgn = 1.0 if new is self.units[0] else -1.0
+            new.start_wrist(t, self.cfg.wrist_time, self.cfg.wrist_lean_deg, sgn)
+            self.phase = "wrist"
+            self.t_wrist_end = t + self.cfg.wrist_time
+            self.log.append({"event": "lock", "t": float(t), "foot": new.name,
+                             "foot_position": q[new.rdofs].tolist(), "lean_deg": self.lean(q),
+                             "wrist_to_deg": self.cfg.wrist_lean_deg})
+            return
+        self._excite_here(t, q, v)
+        self.log.append({"event": "lock", "t": float(t), "foot": new.name,
+                         "foot_position": q[new.rdofs].tolist(), "lean_deg": self.lean(q)})
+
+    def end_wrist(self, t, q, v):
+        """The wrist turn is over (the tangent rests at its target): excite from here."""
+        new = self.units[self.foot]
+        new.finish_wrist()
+        self._excite_here(t, q, v)
+        self.log.append({"event": "wrist", "t": float(t), "foot": new.name, "lean_deg": self.lean(q)})
+
+    def _excite_here(self, t, q, v):
+        new = self.units[self.foot]
         self.phase = "excite"
         if self.cfg.controller == "designed":
             if self.cfg.redesign_on_lock:
@@ -616,8 +692,6 @@ class RobotController:
                     self._reuse_design(t, q, new)
             else:
                 self._reuse_design(t, q, new)
-        self.log.append({"event": "lock", "t": float(t), "foot": new.name,
-                         "foot_position": q[new.rdofs].tolist(), "lean_deg": self.lean(q)})
 
     def events(self, t_end: float) -> list:
         n = int(math.floor(t_end * self.cfg.sample_rate + 1e-9))
@@ -837,6 +911,30 @@ def energy_balance(model, sol, rows) -> dict:
             "residual_relative": resid / scale if scale > 0 else 0.0}
 
 
+def wrist_report(ctl, rows, cfg) -> dict:
+    """Peak torque [N m] and angular rate [rad/s] of the wrist turns (``new_foot_lock =
+    "wrist"``): the torque is the clamp's generalized force on the foot's slope coordinates
+    ``f_g`` times the virtual rotation of the slope, ``f_g . (-g_y, g_x) / |g|^2 * |g|``
+    (per radian of turn); the rate is the quintic profile's peak, ``15/8 dphi / T``."""
+    turns = []
+    locks = [e for e in ctl.log if e["event"] == "lock"]
+    ends = [e for e in ctl.log if e["event"] == "wrist"]
+    post = [r for r in rows if r is not None and r[-1] == "post"]
+    for lk, en in zip(locks, ends):
+        u = next(x for x in ctl.units if x.name == lk["foot"])
+        tq = []
+        for r in post:
+            if lk["t"] <= r[0] <= en["t"]:
+                g = r[1][u.gdofs]
+                fg = r[2][u.gdofs]
+                tq.append(float(fg @ np.array([-g[1], g[0]])))
+        dphi = math.radians(abs(en["lean_deg"] - lk["lean_deg"]))
+        turns.append({"foot": u.name, "t0": lk["t"], "t1": en["t"], "turn_deg": math.degrees(dphi),
+                      "peak_rate_rad_s": 15.0 / 8.0 * dphi / cfg.wrist_time,
+                      "peak_abs_torque_Nm": max(map(abs, tq)) if tq else float("nan")})
+    return {"turns": turns}
+
+
 def _shape(model, body, q, n=6):
     pts = []
     for kind, P in plots.body_surfaces(model, q, n):
@@ -1005,6 +1103,7 @@ def run(out="out/flipping-robot", *, config: FlippingRobot | None = None, progre
              "max_abs_acceleration_m_s2": max(float(np.max(np.abs(np.array([s[3] for s in c.segments])))) for c in ctl.carriages)}
     summary = {
         "example": "flipping-robot", "config": asdict(cfg), "model": info,
+        "wrist": wrist_report(ctl, rows, cfg),
         "events": ctl.log,
         "flips": ctl.flips,
         "foot_positions_x_m": foot_positions,
