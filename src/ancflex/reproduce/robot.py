@@ -740,7 +740,9 @@ def build(cfg: FlippingRobot):
     reduced = None
     if cfg.controller == "designed" or cfg.design_modes:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")   # the initial velocity field is projected
+            # the initial velocity field is projected onto the basis (expected, not an error)
+            from ..reduction import ProjectionWarning
+            warnings.simplefilter("ignore", ProjectionWarning)
             reduced = reduce(m, boundary=[n0, n1], modes=cfg.design_modes)
     ctl = RobotController(m, cfg, units, design_system=reduced)
     q0, _ = m.initial_state()
