@@ -104,24 +104,22 @@ def linearize(plant: ConstrainedPlant, x0=None, u0=None, t: float | None = None,
 
 
 def _finite_differences(plant, t, x0, u0, eps):
-    n, m = x0.size, u0.size
-    y0 = plant.outputs(t, x0, u0)
-    A, C = np.empty((n, n)), np.empty((y0.size, n))
-    B, D = np.empty((n, m)), np.empty((y0.size, m))
-    for j in range(n):
-        h = eps * max(1.0, abs(x0[j]))
-        xp, xm = x0.copy(), x0.copy()
-        xp[j] += h
-        xm[j] -= h
-        A[:, j] = (plant.rhs(t, xp, u0) - plant.rhs(t, xm, u0)) / (2 * h)
-        C[:, j] = (plant.outputs(t, xp, u0) - plant.outputs(t, xm, u0)) / (2 * h)
-    for j in range(m):
-        h = eps * max(1.0, abs(u0[j]))
-        up, um = u0.copy(), u0.copy()
-        up[j] += h
-        um[j] -= h
-        B[:, j] = (plant.rhs(t, x0, up) - plant.rhs(t, x0, um)) / (2 * h)
-        D[:, j] = (plant.outputs(t, x0, up) - plant.outputs(t, x0, um)) / (2 * h)
+    """Central differences of ``(rhs, outputs)`` with respect to the state and the input."""
+    def columns(z0, at):
+        F = np.empty((x0.size, z0.size))
+        G = np.empty((plant.outputs(t, x0, u0).size, z0.size))
+        for j in range(z0.size):
+            h = eps * max(1.0, abs(z0[j]))
+            zp, zm = z0.copy(), z0.copy()
+            zp[j] += h
+            zm[j] -= h
+            (xp, up), (xm, um) = at(zp), at(zm)
+            F[:, j] = (plant.rhs(t, xp, up) - plant.rhs(t, xm, um)) / (2 * h)
+            G[:, j] = (plant.outputs(t, xp, up) - plant.outputs(t, xm, um)) / (2 * h)
+        return F, G
+
+    A, C = columns(x0, lambda x: (x, u0))
+    B, D = columns(u0, lambda u: (x0, u))
     return A, B, C, D
 
 
