@@ -8,29 +8,61 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .errors import AncflexError
+from .errors import AncflexError, InputError
+
+#: exit codes: 0 success; 1 a numerical failure (Newton, singular system; results written so
+#: far are kept); 2 bad input (scenario, option, file); 3 an internal error (a bug: report it)
+EXIT_NUMERICAL, EXIT_INPUT, EXIT_INTERNAL = 1, 2, 3
 
 
-def _fail(exc: Exception) -> None:
+def _fail(exc: Exception, code: int = EXIT_INPUT) -> None:
     click.echo(f"error: {exc}", err=True)
-    sys.exit(2)
+    sys.exit(code)
 
 
 class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except AncflexError as exc:
-            _fail(exc)
+        except InputError as exc:
+            _fail(exc, EXIT_INPUT)
+        except AncflexError as exc:        # ConvergenceError, SingularSystemError, ...
+            _fail(exc, EXIT_NUMERICAL)
+        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
+        except MemoryError:
+            _fail(MemoryError("out of memory: use a coarser mesh or a shorter run (results "
+                              "written so far are kept)"), EXIT_NUMERICAL)
+        except Exception as exc:
+            import os
+            import traceback
+            if os.environ.get("ANCFLEX_DEBUG"):
+                traceback.print_exc()
+            click.echo(f"internal error: {type(exc).__name__}: {exc}\nThis is a bug in ancflex, "
+                       "not in your input; please report it with the command and the scenario "
+                       "(set ANCFLEX_DEBUG=1 for the traceback).", err=True)
+            sys.exit(EXIT_INTERNAL)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="ancflex")
-def main() -> None:
+@click.option("--insist", is_flag=True,
+              help="Build models even when their memory estimate exceeds the free memory.")
+def main(insist: bool = False) -> None:
     """ancflex: extremely flexible multibody systems (ANCF + Craig-Bampton reduction).
 
     Every command takes a scenario TOML file; `ancflex check FILE` validates one.
+    `ancflex info/plot/export` read a results file. Exit codes: 0 success, 1 numerical
+    failure (results so far are kept), 2 bad input, 3 internal error.
     """
+    if insist:
+        import os
+
+        from .scenarios.memory import INSIST_ENV
+        os.environ[INSIST_ENV] = "1"
 
 
 @main.command()
@@ -58,7 +90,8 @@ def check(scenario: str) -> None:
 
 @main.command()
 @click.argument("scenario", type=click.Path(dir_okay=False))
-@click.option("--n", "n_modes", type=int, default=None, help="Number of modes (default: [modal] n_modes).")
+@click.option("--n", "n_modes", type=click.IntRange(min=1), default=None,
+              help="Number of modes, >= 1 (default: [modal] n_modes).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Write modes.json and modes.h5 here.")
 def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) -> None:
@@ -70,7 +103,7 @@ def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) ->
     sc = load_scenario(scenario)
     model = build_model(sc)
     system = build_system(sc, model)
-    res = modal_analysis(system, n_modes or sc.modal["n_modes"])
+    res = modal_analysis(system, n_modes if n_modes is not None else sc.modal["n_modes"])
     extra = {}
     if system is not model:     # mode shapes and state in full coordinates
         res = ModalResult(res.omega, system.expand(res.modes.T).T, system.expand(res.q))
@@ -123,52 +156,129 @@ def static(scenario: str, out: str | None) -> None:
         click.echo(f"wrote {d / 'static.json'} and {d / 'static.h5'}")
 
 
+class _Resumed:
+    """A system whose initial state is given (the last row of an unfinished results file);
+    everything else is the wrapped system's."""
+
+    def __init__(self, system, q0, v0):
+        self._system, self._q0, self._v0 = system, np.asarray(q0, float), np.asarray(v0, float)
+
+    def initial_state(self):
+        return self._q0.copy(), self._v0.copy()
+
+    def __getattr__(self, name):
+        return getattr(self._system, name)
+
+
+def _clear_old_output(d: Path) -> None:
+    """An --out directory reused: say so, and remove the earlier run's VTK frames (a shorter
+    run would otherwise leave stale frames that ParaView shows as part of it)."""
+    old = sorted((d / "vtk").glob("*.vtu")) + sorted((d / "vtk").glob("*.pvd"))
+    if (d / "results.h5").exists() or old:
+        click.echo(f"note: {d} holds an earlier run: its results.h5 is replaced"
+                   + (f" and its {len(old)} VTK files removed" if old else ""))
+        for p in old:
+            p.unlink()
+
+
 @main.command()
-@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.argument("scenario", type=click.Path(dir_okay=False), required=False)
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output directory (default: ./<scenario name>_run): results.h5 and vtk/.")
-@click.option("--vtk-every", type=int, default=None,
+@click.option("--vtk-every", type=click.IntRange(min=0), default=None,
               help="Write every N-th step to DIR/vtk/step_XXXX.vtu (0: no VTK; default: about "
                    "100 frames).")
 @click.option("--progress/--no-progress", default=None,
-              help="Progress bar (default: [dynamics] progress, when stderr is a terminal).")
-def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None) -> None:
+              help="Progress bar (default: [dynamics] progress; a plain line every few seconds "
+                   "when stderr is not a terminal).")
+@click.option("--resume", "resume", type=click.Path(file_okay=False, exists=True), default=None,
+              help="Continue the unfinished run in this directory from its last written step "
+                   "(the scenario is read from its results.h5).")
+def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: bool | None,
+        resume: str | None) -> None:
     """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
     from .integrate import simulate
     from .io.export import EveryNth, Tee, VTKWriter
     from .io.results import ResultsWriter
-    from .scenarios import build_run, load_scenario
+    from .scenarios import build_run, load_scenario, load_scenario_text
     from .scenarios.reduction import describe
-    sc = load_scenario(scenario)
+    prior = None
+    if resume is not None:
+        from .io.inspect import open_results
+        d = Path(resume)
+        prior = open_results(d / "results.h5")
+        if prior.attrs.get("complete"):
+            click.echo(f"{d / 'results.h5'} is complete (t = {prior.t[-1]:.9g} s): nothing to "
+                       "resume")
+            return
+        if scenario is not None:
+            sc = load_scenario(scenario)
+        elif "scenario_text" in prior.attrs:
+            sc = load_scenario_text(str(prior.attrs["scenario_text"]),
+                                    prior.attrs.get("scenario", "results.h5"))
+        else:
+            raise InputError(f"{d / 'results.h5'} does not store its scenario: give the "
+                             "SCENARIO file too")
+        if prior.events:
+            raise InputError(f"{d / 'results.h5'} has {len(prior.events)} events before "
+                             f"t = {prior.t[-1]:.6g} s; resuming across events (latches, drives "
+                             "switched) is not supported: run it again")
+        if len(prior.t) == 0:
+            raise InputError(f"{d / 'results.h5'} holds no step: run it again")
+    elif scenario is None:
+        raise click.UsageError("give a SCENARIO file (or --resume DIR)")
+    else:
+        sc = load_scenario(scenario)
+        d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
     r = build_run(sc)
     system = r.system          # the reduced model with a [reduction] table, else r.model
     reduced = system is not r.model
-    d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
+    t_span = r.t_span
+    if prior is not None:
+        from .io.results import read_results
+        cur = read_results(d / "results.h5", coordinates="reduced") if reduced else prior
+        if cur.q.shape[1] != system.ndof:
+            raise InputError(f"{d / 'results.h5'} has {cur.q.shape[1]} coordinates, the "
+                             f"scenario's model {system.ndof}: not the same run")
+        system = _Resumed(system, cur.q[-1], cur.v[-1])
+        t_span = (float(prior.t[-1]), r.t_span[1])
+        vtk_every = 0
+        click.echo(f"resuming {d / 'results.h5'} at t = {t_span[0]:.9g} s ({len(prior.t)} steps "
+                   "kept; accelerations restarted consistently; no VTK frames)")
     d.mkdir(parents=True, exist_ok=True)
-    n_nominal = (r.t_span[1] - r.t_span[0]) / r.h
+    if prior is None:
+        _clear_old_output(d)
+    n_nominal = (t_span[1] - t_span[0]) / r.h
     if vtk_every is None:
         vtk_every = max(1, round(n_nominal / 100))
-    if vtk_every < 0:
-        raise click.BadParameter("must be >= 0", param_hint="--vtk-every")
-    if progress is None:
-        progress = r.progress and sys.stderr.isatty()
+    if progress is None:        # simulate: a bar on a terminal, else a plain line now and then
+        progress = None if r.progress else False
     # results.h5 in full coordinates (reduced ones under /reduced); VTK of the full state
-    h5 = ResultsWriter(d / "results.h5", reduced=system if reduced else None)
+    h5 = ResultsWriter(d / "results.h5", reduced=system if reduced else None, model=r.model,
+                       scenario_text=sc.text, append=prior is not None)
     writer = Tee(h5 if r.output == 1 else EveryNth(h5, r.output),
                  VTKWriter(system, d / "vtk", every=vtk_every) if vtk_every else None)
     click.echo(f"{sc.name}: {r.model.ndof} coordinates, {r.model.n_constraints()} constraint "
-               f"equations, t = {r.t_span[0]:g} .. {r.t_span[1]:g} s, h = {r.h:g} s "
+               f"equations, t = {t_span[0]:g} .. {t_span[1]:g} s, h = {r.h:g} s "
                f"(about {n_nominal:.0f} steps), rho_inf = {r.options['rho_inf']:g}")
     if reduced:
         click.echo(f"reduced model: {describe(system)}")
-    meta = {"scenario": str(scenario), "name": sc.name}
+    meta = {"scenario": str(scenario or prior.attrs.get("scenario", "")), "name": sc.name}
     if reduced:
         meta["reduction"] = describe(system)
+    options = dict(r.options)
+    if prior is not None:
+        options["start"] = "consistent"
     try:
-        sol = simulate(system, r.t_span, r.h, events=r.events, writer=writer, progress=progress,
-                       throw=False, metadata=meta, **r.options)
+        sol = simulate(system, t_span, r.h, events=r.events, writer=writer,
+                       progress=progress,
+                       throw=False, metadata=meta, **options)
     finally:
         h5.close()
+    _report_run(sol, system, r, d, h5, writer, vtk_every, reduced)
+
+
+def _report_run(sol, system, r, d: Path, h5, writer, vtk_every: int, reduced: bool) -> None:
     st = sol.stats
     M = system.mass()
     kinetic = 0.5 * np.einsum("ij,ij->i", sol.v, (M @ sol.v.T).T)
@@ -182,6 +292,13 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
         drift = float(np.max(np.abs(sol.energy - sol.energy[0])))
         click.echo(f"energy drift max|E - E0| = {drift:.3e} J ({drift / scale:.2e} of the largest "
                    f"kinetic energy {scale:.4g} J)")
+        gain = float(np.max(sol.energy - sol.energy[0]))
+        undriven = (not sol.events and not r.drives
+                    and all(ld.conservative for ld in r.model.loads))
+        if undriven and gain > ENERGY_WARN * scale:
+            click.echo(f"warning: the energy grew by {gain / scale:.1%} of the largest kinetic "
+                       "energy although nothing does work on the system: the step is too long "
+                       "for this motion (try h / 4) or the run is unstable", err=True)
     click.echo(f"max constraint residual {st['max_constraint_residual']:.3e}, events "
                f"{len(sol.events)}")
     for ev in sol.events:
@@ -197,7 +314,53 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
         click.echo(f"error: integration failed: {sol.message}", err=True)
         click.echo(f"{d / 'results.h5'} keeps the steps done (up to t = {sol.t[-1]:.9g} s)",
                    err=True)
-        sys.exit(1)
+        sys.exit(EXIT_NUMERICAL)
+
+
+#: warn when an undriven run's energy grows by more than this fraction of its kinetic energy
+ENERGY_WARN = 0.05
+
+
+@main.command()
+@click.argument("results", type=click.Path())
+def info(results: str) -> None:
+    """What a results file holds: status, times, model, node sets, units, events."""
+    from .io.inspect import describe
+    click.echo(describe(results))
+
+
+@main.command()
+@click.argument("results", type=click.Path())
+@click.option("--node", "nodes", multiple=True,
+              help="Node set (corner_11), BODY.SET or node number; repeat for several.")
+@click.option("--what", "quantity", type=click.Choice(["position", "velocity", "acceleration",
+                                                       "energy"]), default="position",
+              show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="PNG file (default: next to RESULTS, named after the node and quantity).")
+def plot(results: str, nodes: tuple[str, ...], quantity: str, out: str | None) -> None:
+    """Plot a node's position, velocity or acceleration (or the energy) against time."""
+    from .io.inspect import plot as plot_results
+    base = Path(results)
+    base = base if base.is_dir() else base.parent
+    tag = "energy" if quantity == "energy" else f"{'_'.join(nodes) or 'node'}_{quantity}"
+    path = plot_results(results, list(nodes), quantity, out or base / f"{tag}.png")
+    click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("results", type=click.Path())
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), required=True,
+              help="CSV file to write: t, energy and the nodes' components, one row per step.")
+@click.option("--node", "nodes", multiple=True,
+              help="Node set (corner_11), BODY.SET or node number; repeat for several.")
+@click.option("--what", "quantity", type=click.Choice(["position", "velocity", "acceleration"]),
+              default="position", show_default=True)
+def export(results: str, csv_path: str, nodes: tuple[str, ...], quantity: str) -> None:
+    """Export probes of a results file to CSV (for spreadsheets, pandas, gnuplot)."""
+    from .io.inspect import export_csv
+    path = export_csv(results, csv_path, list(nodes), quantity)
+    click.echo(f"wrote {path}")
 
 
 def _register() -> None:

@@ -268,6 +268,7 @@ class Integrator:
         self.events_fired: list[EventRecord] = []
         self._n_good = 0
         self.min_step_used = h
+        self._grid_t0, self._grid_k = t0, 0
 
         q0, v0 = system.initial_state()
         q0 = np.array(q0, dtype=float).reshape(-1)
@@ -349,8 +350,13 @@ class Integrator:
                 self.h = min(self.h, h)
                 self._n_good = 0
                 landing = False
+        uniform = not landing and h == self.h_nominal
         if landing:
             new.t = t_stop
+        elif uniform:
+            # on a uniform stretch the time is t_anchor + k h, not a running sum (which
+            # drifts to 0.49999999999997 where 0.5 is meant)
+            new.t = self._grid_t0 + (self._grid_k + 1) * h
         self.min_step_used = min(self.min_step_used, h)
 
         # state events: locate the earliest crossing within the step
@@ -363,6 +369,10 @@ class Integrator:
                 new, h, g_new, fired = self._locate_events(st, h, new, g_new, crossed)
                 landing = False  # the stop time was not reached
         self._accept(new, h)
+        if uniform and not fired:
+            self._grid_k += 1
+        else:
+            self._grid_t0, self._grid_k = self.state.t, 0
 
         # events: apply actions, then restart consistently
         records = []
@@ -540,6 +550,33 @@ class _Recorder:
         return e
 
 
+class _PlainProgress:
+    """A progress line every :data:`PLAIN_PROGRESS_EVERY` seconds on stderr, for runs whose
+    stderr is a log file or a pipe (a tqdm bar there is one endless line, or nothing)."""
+
+    def __init__(self, t0: float, t_end: float):
+        self.t0, self.t_end, self.t = t0, t_end, t0
+        self.start = self.last = time.monotonic()
+
+    def update(self, dt: float) -> None:
+        self.t += dt
+        now = time.monotonic()
+        if now - self.last >= PLAIN_PROGRESS_EVERY:
+            self.last = now
+            frac = (self.t - self.t0) / (self.t_end - self.t0)
+            el = now - self.start
+            left = el * (1.0 - frac) / frac if frac > 0 else float("nan")
+            print(f"t = {self.t:.6g} of {self.t_end:.6g} s ({frac:.0%}), {el:.0f} s elapsed, "
+                  f"about {left:.0f} s left", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+#: seconds between two plain progress lines (stderr not a terminal)
+PLAIN_PROGRESS_EVERY = 5.0
+
+
 def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
              method: str | type[Integrator] = "generalized-alpha",
              events: Sequence = (), writer: Any = None, callback=None,
@@ -567,8 +604,9 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
         is (not closed).  Every accepted step is appended as it is taken.
     callback : callable ``callback(integrator) -> bool | None``, optional
         Called after every accepted step; a true return value stops the run (status 2).
-    progress : bool, optional
-        tqdm progress bar; default: only when stderr is a terminal.
+    progress : bool or "plain", optional
+        ``True``: a tqdm progress bar; ``"plain"``: a line on stderr every few seconds;
+        ``False``: nothing; default: the bar when stderr is a terminal, else plain lines.
     throw : bool
         Raise :class:`~ancflex.errors.ConvergenceError` when a step fails (after the results
         file has been finished).  With ``throw=False`` the failed :class:`Solution` is
@@ -600,7 +638,9 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
     if isinstance(writer, (str, os.PathLike)):
         from ..io.results import ResultsWriter
         # a reduced model writes full coordinates (and its own in /reduced)
-        writer = ResultsWriter(writer, reduced=system if hasattr(system, "expand") else None)
+        reduced = hasattr(system, "expand")
+        writer = ResultsWriter(writer, reduced=system if reduced else None,
+                               model=None if reduced else system)
         own_writer = True
 
     limiter = None
@@ -627,9 +667,11 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
 
         record(integ.state)
         bar = None
-        if progress is None:
-            progress = sys.stderr.isatty()
-        if progress:
+        if progress is None:        # a bar on a terminal; plain lines in logs and pipes
+            progress = True if sys.stderr.isatty() else "plain"
+        if progress == "plain":
+            bar = _PlainProgress(float(t0), float(t_end))
+        elif progress:
             from tqdm import tqdm
             bar = tqdm(total=float(t_end - t0), unit="s", unit_scale=False,
                        bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} s [{elapsed}<{remaining}]")

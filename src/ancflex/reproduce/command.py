@@ -9,6 +9,23 @@ _HELP = ("Reproduce one of the seed's examples with figures, results files and a
          "NAME: " + "; ".join(f"{k}: {v[2]}" for k, v in sorted(EXAMPLES.items())) + ".")
 
 
+#: tables an example's --scenario must have (the example reads them)
+REQUIRED_TABLES = {"net": ("rigid_bodies", "contacts"), "falling-plate": ("dynamics",)}
+
+
+def _check_example_scenario(name: str, scenario: str) -> None:
+    """A --scenario of another example fails early, naming what is missing."""
+    from ..errors import ScenarioError
+    from ..scenarios import load_scenario
+    sc = load_scenario(scenario)
+    for table in REQUIRED_TABLES.get(name, ()):
+        if not sc.sections.get(table):
+            brackets = "[[{}]]" if table in ("rigid_bodies", "contacts") else "[{}]"
+            raise ScenarioError(table, f"{scenario} is not a '{name}' scenario: it has no "
+                                f"{brackets.format(table)} table (start from the example's own "
+                                f"file: `ancflex reproduce {name}` without --scenario uses it)")
+
+
 @click.command(help=_HELP)
 @click.argument("name", type=click.Choice(sorted(EXAMPLES)), metavar="NAME")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
@@ -24,6 +41,8 @@ _HELP = ("Reproduce one of the seed's examples with figures, results files and a
 def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | None, quick: bool,
               controller: str | None, progress: bool | None) -> None:
     fn = get(name)
+    if scenario is not None:
+        _check_example_scenario(name, scenario)
     mod = __import__(fn.__module__, fromlist=["_"])
     cfg = mod.FallingPlate.from_scenario(scenario) if name == "falling-plate" else None
     if cfg is not None:

@@ -12,10 +12,18 @@ and for a time integration (:mod:`ancflex.scenarios.dynamics`)::
     sol = simulate(run.model, run.t_span, run.h, events=run.events, **run.options)
 """
 from .dynamics import Run, build_run  # registers [dynamics], [damping], [[latches]], ...
-from .loader import Scenario, build_model, load_scenario
+from .loader import (
+    Scenario,
+    build_model,
+    load_scenario,
+    load_scenario_text,
+    parse_scenario,
+    parse_scenario_checked,
+)
 from .reduction import build_system  # registers [reduction]
 
-__all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_scenario"]
+__all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_scenario",
+           "load_scenario_text", "parse_scenario", "parse_scenario_checked"]
 from . import (
     bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]

@@ -58,6 +58,9 @@ DEFAULT_RHO_AIR = 1.2
 _KINDS = ("r", "r_x", "r_y", "r_z", "r_xy")
 
 
+#: a run shorter than this many steps is refused when h exceeds the span (the hint uses it)
+MIN_STEPS = 10
+
 # --------------------------------------------------------------------------- parsing
 @section("dynamics")
 def _dynamics(t: Table) -> dict:
@@ -83,6 +86,11 @@ def _dynamics(t: Table) -> dict:
     }
     if not out["t_end"] > out["t0"]:
         raise ScenarioError(t.key("t_end"), f"must be greater than t0 = {out['t0']}, got {out['t_end']}")
+    span = out["t_end"] - out["t0"]
+    if h > span:
+        raise ScenarioError(t.key("h"), f"the step h = {h:g} s is longer than the time span "
+                            f"t_end - t0 = {span:g} s: choose h at most {span / MIN_STEPS:g} s "
+                            f"({MIN_STEPS} steps)")
     if out["rtol"] + out["atol"] == 0.0:
         raise ScenarioError(t.key("rtol"), "rtol and atol must not both be 0")
     return out

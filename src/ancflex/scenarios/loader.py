@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import InputError, ScenarioError
 from ..materials import Material
 from ..model import Body, Model
+from .memory import check_body_memory
 from .schema import Table, all_positive, at_least, positive
 
 #: section name -> parser(Table) -> dict ; extend to add sections
@@ -55,6 +56,8 @@ class Scenario:
     constraints: list[dict]
     loads: dict
     sections: dict[str, dict] = field(default_factory=dict)
+    #: the file's text (stored in results files so a run can be read without the file)
+    text: str | None = None
 
     def __getattr__(self, name: str):
         sections = self.__dict__.get("sections", {})
@@ -109,6 +112,8 @@ def _plate(t: Table, dim: int):
     e2 = t.get("e2", ("vector", 3), [0.0, 1.0, 0.0])
     params = {"thickness": t.get("thickness", float, check=positive),
               "quadrature": t.get("quadrature", int, 7, check=at_least(1))}
+    nq = params["quadrature"]
+    check_body_memory(t.key("mesh"), t.key("quadrature"), "plate", mesh[0] * mesh[1], nq * nq, nq)
     try:
         m = rectangular_plate(size[0], size[1], mesh[0], mesh[1], origin=origin, e1=e1, e2=e2)
     except InputError as exc:
@@ -121,13 +126,39 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     if not path.exists():
         raise ScenarioError("", f"scenario file '{path}' does not exist")
+    if path.is_dir():
+        raise ScenarioError("", f"'{path}' is a directory; give a scenario .toml file")
+    raw = path.read_bytes()
     try:
-        data = tomllib.loads(path.read_text())
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"{path} is not a UTF-8 text file (byte 0x{raw[exc.start]:02x} at "
+                                f"offset {exc.start}): a scenario is a TOML text file, saved as "
+                                f"UTF-8") from None
+    return load_scenario_text(text, path)
+
+
+def load_scenario_text(text: str, path: str | Path | None = None) -> Scenario:
+    """Validate a scenario given as TOML text (``path`` only names it in messages), e.g. the
+    ``scenario_text`` stored in a results file."""
+    where = str(path) if path is not None else "the scenario text"
+    if "\x00" in text:
+        raise ScenarioError("", f"{where} contains NUL bytes: it looks like a binary file, not a "
+                                f"TOML scenario")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("", f"{path} is not valid TOML: {exc}") from exc
+        raise ScenarioError("", f"{where} is not valid TOML: {exc}") from exc
     sc = parse_scenario(data)
-    sc.path = path
+    sc.path = Path(path) if path is not None else None
+    sc.text = text
     return sc
+
+
+def parse_scenario_checked(data: dict) -> Scenario:
+    """:func:`parse_scenario` of a TOML document; the entry point for data that did not come
+    from a file (overrides, fuzzing)."""
+    return parse_scenario(data)
 
 
 def parse_scenario(data: dict) -> Scenario:
@@ -147,11 +178,13 @@ def parse_scenario(data: dict) -> Scenario:
     mtab = root.sub("materials", required=True)
     for mname in list(mtab.data):
         sub = mtab.sub(mname)
-        try:
-            mats[mname] = Material(E=sub.get("E", float), rho=sub.get("rho", float),
-                                   nu=sub.get("nu", float, 0.3))
-        except InputError as exc:
-            raise ScenarioError(sub.path, str(exc)) from exc
+        E = sub.get("E", float, check=lambda v: None if v > 0 else
+                    f"Young's modulus must be positive [Pa], got {v}")
+        rho = sub.get("rho", float, check=lambda v: None if v > 0 else
+                      f"density must be positive [kg/m^3], got {v}")
+        nu = sub.get("nu", float, 0.3, check=lambda v: None if -1.0 < v < 0.5 else
+                     f"Poisson's ratio must lie in (-1, 0.5), got {v}")
+        mats[mname] = Material(E=E, rho=rho, nu=nu)
         sub.finish()
     mtab.finish()
     bodies = []
@@ -234,6 +267,10 @@ def build_model(sc: Scenario) -> Model:
             model.add_mesh(b["mesh"], material=sc.materials[b["material"]], name=b["name"], **b["params"])
         except InputError as exc:
             raise ScenarioError(b["key"], str(exc)) from exc
+        except (OverflowError, FloatingPointError, ZeroDivisionError) as exc:
+            raise ScenarioError(b["key"], f"a size, thickness or section value is out of the "
+                                f"floating-point range ({exc}): check its magnitude and units "
+                                f"(SI: m, kg, Pa)") from None
     for c in sc.constraints:
         body = model.bodies[c["body"]]
         nodes = _nodes(body, c["nodes"], c["key"] + ".nodes")

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import InputError, ScenarioError
 from .loader import MODEL_HOOKS, _nodes, array_section
-from .schema import Table, at_least, non_negative, positive
+from .schema import Table, at_least, non_negative, numeric_array, positive
 
 
 @array_section("rigid_bodies")
@@ -77,11 +77,15 @@ def _build(sc, model) -> None:
                 model.bodies[rb["name"]] = Body(rb["name"], model, node, {"center": node, "all": node})
                 body = model.bodies[rb["name"]]
             else:
-                J = np.asarray(rb["inertia"], dtype=float)
+                J = numeric_array(rb["inertia"], key + ".inertia",
+                                  "3 principal values or a 3x3 tensor [kg m^2]")
                 J = np.diag(J) if J.shape == (3,) else J
                 if J.shape != (3, 3):
                     raise ScenarioError(key + ".inertia", "give 3 principal values or a 3x3 tensor")
-                R = None if rb["orientation"] is None else np.asarray(rb["orientation"], dtype=float)
+                R = None if rb["orientation"] is None else numeric_array(
+                    rb["orientation"], key + ".orientation", "a 3x3 rotation matrix")
+                if R is not None and R.shape != (3, 3):
+                    raise ScenarioError(key + ".orientation", "must be a 3x3 rotation matrix")
                 body = model.add_rigid_body(rb["mass"], J, pos, R, name=rb["name"])
         except InputError as exc:
             if isinstance(exc, ScenarioError):

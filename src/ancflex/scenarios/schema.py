@@ -114,3 +114,24 @@ def at_least(n):
 
 def all_positive(v) -> str | None:
     return None if all(x > 0 for x in v) else f"entries must be positive, got {v}"
+
+
+def numeric_array(value, key: str, what: str):
+    """``value`` (a TOML number or nested list of numbers) as a finite float array, or a
+    :class:`ScenarioError` naming ``key`` and saying what was expected (``what``)."""
+    import numpy as np
+
+    def ok(v):
+        if isinstance(v, list):
+            return all(ok(x) for x in v)
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if not ok(value):
+        raise ScenarioError(key, f"must be {what}, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except ValueError:      # ragged nested lists
+        raise ScenarioError(key, f"must be {what}, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(key, f"must be finite, got {value!r}")
+    return arr
