@@ -61,7 +61,7 @@ def test_unknown_top_level_table(tmp_path):
 def test_cli_error_is_a_message_not_a_traceback(tmp_path):
     res = CliRunner().invoke(main, ["modes", str(write(tmp_path, BASE.replace("E = 2.0e11", "E = 0.0")))])
     assert res.exit_code == 2
-    assert "error: scenario key 'materials.steel'" in res.output
+    assert "error: scenario key 'materials.steel.E'" in res.output
 
 
 def test_cli_modes_json_prints_the_cantilever_frequencies():

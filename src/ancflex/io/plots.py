@@ -57,20 +57,29 @@ def draw(ax, model, q, *, color="C0", alpha=0.85, n=6, label=None, wire=False):
                 first = False
 
 
+#: margin around the drawn motion, as a fraction of its largest extent
+LIMIT_MARGIN = 0.04
+
+
 def set_equal(ax, pts: np.ndarray) -> None:
+    """Equal axes that contain every point (with a small margin), at most 5 ticks each so
+    that tick labels do not overlap."""
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     c, r = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) or 1.0
+    r *= 1.0 + LIMIT_MARGIN
     ax.set_xlim(c[0] - r, c[0] + r)
     ax.set_ylim(c[1] - r, c[1] + r)
     ax.set_zlim(c[2] - r, c[2] + r)
     ax.set_box_aspect((1, 1, 1))
+    ax.locator_params(nbins=4)
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_zlabel("Z [m]")
 
 
-def _all_points(model, qs):
-    return np.concatenate([np.concatenate([P.reshape(-1, P.shape[-1]) for _, P in body_surfaces(model, q, 4)])
+def _all_points(model, qs, n: int = 4):
+    return np.concatenate([np.concatenate([P.reshape(-1, P.shape[-1])
+                                           for _, P in body_surfaces(model, q, n)])
                            for q in qs])
 
 
@@ -106,7 +115,8 @@ def animate(path, panels, times, *, fps: int = 20, view=(20, -60), title=None) -
     from matplotlib.animation import FuncAnimation, PillowWriter
     fig = plt.figure(figsize=(5.0 * len(panels), 4.8))
     axes = [fig.add_subplot(1, len(panels), k + 1, projection="3d") for k in range(len(panels))]
-    allpts = np.concatenate([_all_points(m, qs[:: max(1, len(qs) // 10)]) for _, m, qs in panels])
+    # limits from every frame (a subsample missed the lowest point of the falling plate)
+    allpts = np.concatenate([_all_points(m, qs, 3) for _, m, qs in panels])
 
     def frame(i):
         for ax, (label, model, qs) in zip(axes, panels):

@@ -95,7 +95,8 @@ def _cable(t: Table, dim: int):
     params = _cable_section(t, dim)
     params["mean_axial_strain"] = t.get("mean_axial_strain", bool, False)
     params["quadrature"] = t.get("quadrature", int, 5, check=at_least(1))
-    check_body_memory(t.key("elements"), t.key("quadrature"), "cable", nel, params["quadrature"], params["quadrature"])
+    nq = params["quadrature"]
+    check_body_memory(t.key("elements"), t.key("quadrature"), "cable", nel, nq, nq)
     return _mesh(t, straight_line, start, end, nel, family="cable"), params
 
 
@@ -112,7 +113,8 @@ def _beam3d(t: Table, dim: int):
                                            choices=("linear", "hermite")),
               "section_strain": t.get("section_strain", str, "nodal",
                                       choices=("nodal", "interpolated"))}
-    check_body_memory(t.key("elements"), t.key("quadrature"), "beam3d", nel, params["quadrature"], params["quadrature"])
+    nq = params["quadrature"]
+    check_body_memory(t.key("elements"), t.key("quadrature"), "beam3d", nel, nq, nq)
     return _mesh(t, straight_line, start, end, nel, family="beam3d", y_axis=y_axis), params
 
 
@@ -130,8 +132,9 @@ def _net(t: Table, dim: int):
     params["mean_axial_strain"] = t.get("mean_axial_strain", bool, False)
     params["quadrature"] = t.get("quadrature", int, 5, check=at_least(1))
     nx, ny = meshes
-    check_body_memory(t.key("meshes"), t.key("quadrature"), "cable", (nx * (ny + 1) + ny * (nx + 1)) * epc,
-                      params["quadrature"], params["quadrature"])
+    nq = params["quadrature"]
+    check_body_memory(t.key("meshes"), t.key("quadrature"), "cable",
+                      (nx * (ny + 1) + ny * (nx + 1)) * epc, nq, nq)
     mesh = _mesh(t, net, size[0], size[1], meshes[0], meshes[1], elements_per_cell=epc,
                  origin=origin, e1=e1, e2=e2)
     return mesh, params
