@@ -258,3 +258,179 @@ def test_zero_length_from_coincident_nodes():
     X0 = np.array([[[0, 0], [1, 0], [0, 0], [1, 0]]], dtype=float)
     with pytest.raises(InputError, match="coincident"):
         Cable(X0, None, MAT, 1e-4, 1e-9)
+
+
+# ------------------------------------------------------------- ExactCable (Exudyn's energy)
+FORMULATIONS = [(s, c, m) for s in ("green", "engineering") for c in ("linear", "exact")
+                for m in (False, True) if (s, c) != ("green", "linear")]
+FIDS = [f"{s}-{c}{'-mean' if m else ''}" for s, c, m in FORMULATIONS]
+
+
+def exact_family(dim, strain, curvature, mean, rng, curved=False):
+    if curved:
+        X0 = rng.standard_normal((3, 4, dim))
+        return Cable(X0, None, MAT, SEC.A, SEC.Iz, strain=strain, curvature=curvature,
+                     mean_axial_strain=mean)
+    fam = straight_family(dim, mean, rng)
+    return Cable(fam.X0, fam.L, MAT, SEC.A, SEC.Iz, strain=strain, curvature=curvature,
+                 mean_axial_strain=mean)
+
+
+def total_force(fam, X):
+    """``K_c (q - q0) + Q_nl``: the gradient of the whole elastic energy, per element."""
+    return np.einsum("eab,ebi->eai", fam.scalar_stiffness(), X - fam.X0) + fam.nonlinear_force(X)
+
+
+@pytest.mark.parametrize("strain,curvature,mean", FORMULATIONS, ids=FIDS)
+def test_exact_cable_tangent_matches_finite_differences(strain, curvature, mean):
+    rng = np.random.default_rng(11)
+    for dim, curved in ((2, False), (2, True), (3, False)) + (((3, True),) if curvature == "linear" else ()):
+        fam = exact_family(dim, strain, curvature, mean, rng, curved)
+        assert type(fam).__name__ == "ExactCable"
+        fd_check(fam, fam.X0 + 0.1 * rng.standard_normal(fam.X0.shape))
+
+
+@pytest.mark.parametrize("strain,curvature,mean", FORMULATIONS, ids=FIDS)
+def test_exact_cable_is_rigid_motion_invariant(strain, curvature, mean):
+    """The total elastic energy (constant part + remainder) and force vanish under any rigid
+    motion, of straight references and, with the exact curvature, of curved planar ones
+    (the linear curvature is invariant for straight references only)."""
+    rng = np.random.default_rng(12)
+    for dim, curved in ((2, False), (3, False)) + (((2, True),) if curvature == "exact" else ()):
+        fam = exact_family(dim, strain, curvature, mean, rng, curved)
+        R, c = random_rotation(rng, dim), 10 * rng.standard_normal(dim)
+        X = rigid(fam.X0, R, c)
+        scale = fam.EA.max() + fam.EI.max() / fam.L.min() ** 2
+        assert np.abs(total_force(fam, X)).max() <= 1e-9 * scale
+        U = fam.constant_energy(X) + fam.nonlinear_energy(X)
+        assert np.abs(U).max() <= 1e-9 * scale * fam.L.max()
+        # and the constant part alone is what a linear-curvature K_c gives: Q_nl balances it
+        if curved and curvature == "exact":
+            assert np.abs(fam.constant_energy(X)).max() > 1e-6 * scale * fam.L.max()
+
+
+def test_engineering_strain_in_uniform_stretch():
+    """Stretching by lambda: end force EA (lambda - 1) along the cable, energy
+    1/2 EA (lambda - 1)^2 L (Green: EA (lambda^2 - 1)/2 * lambda)."""
+    rng = np.random.default_rng(13)
+    for mean in (False, True):
+        fam = exact_family(3, "engineering", "exact", mean, rng)
+        lam = 1.3
+        X = fam.X0.copy()
+        p0 = fam.X0[0, 0]
+        X[:, 0::2] = p0 + lam * (fam.X0[:, 0::2] - p0)
+        X[:, 1::2] = lam * fam.X0[:, 1::2]
+        Q = total_force(fam, X)
+        for e in range(fam.nel):
+            N = fam.EA[e] * (lam - 1.0) * fam.X0[e, 1]
+            assert np.allclose(Q[e, 2], N, rtol=1e-12, atol=0)
+            assert np.allclose(Q[e, 0], -N, rtol=1e-12, atol=0)
+            assert np.abs(Q[e, 1::2]).max() <= 1e-12 * np.abs(N).max()
+        assert np.allclose(fam.nonlinear_energy(X), 0.5 * fam.EA * (lam - 1.0) ** 2 * fam.L,
+                           rtol=1e-12)
+        assert np.allclose(fam.axial_strain(X), lam - 1.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_exact_curvature_of_an_arc(dim):
+    """One element on an arc of curvature kappa (unit tangents at the nodes): the material
+    curvature at the bending points converges to kappa at second order in kappa L (Hermite
+    interpolation), and the exact bending energy to 1/2 EI kappa^2 L."""
+    kappa, errs = 0.8, []
+    for L in (0.7, 0.35):
+        X0 = np.zeros((1, 4, dim))
+        X0[0, 1, 0] = X0[0, 3, 0] = 1.0
+        X0[0, 2, 0] = L
+        fam = Cable(X0, L, MAT, SEC.A, SEC.Iz, curvature="exact", strain="engineering")
+        axial = Cable(X0, L, MAT, SEC.A, SEC.Iz, strain="engineering")   # linear curvature
+        X = arc(L, kappa, dim)
+        errs.append(np.abs(np.abs(fam.curvature_at_points(X)) / kappa - 1.0).max())
+        Ub = fam.constant_energy(X) + fam.nonlinear_energy(X) - axial.nonlinear_energy(X)
+        assert np.isclose(Ub[0], 0.5 * MAT.E * SEC.Iz * kappa**2 * L, rtol=1e-3)
+    assert errs[0] < 0.02 and errs[0] / errs[1] > 3.5
+
+
+def test_exact_cable_rolls_up_without_the_compression_floor():
+    """An end moment 2 pi EI/L rolls the exact-curvature cable into a closed circle: with
+    K = theta' exactly, only the Hermite interpolation of theta is left and the gap converges
+    (measured 1.0e-4 at 16 elements, 6.2e-6 at 32), while the linear curvature stops at
+    |tip - root| / L = 5.6e-4 and 6.5e-4 (docs/cable.md: its stretch-compression coupling)."""
+    from ancflex.mesh.lines import straight_line
+    from ancflex.model import Model
+    from ancflex.solvers.static import solve_static
+    soft = Material(E=1e7, rho=1000.0)
+    sec = Section.rectangle(0.01, 0.01)
+    gaps = []
+    for nel in (16, 32):
+        m = Model(2)
+        body = m.add_mesh(straight_line([0.0, 0.0], [1.0, 0.0], nel), material=soft,
+                          section=sec, strain="engineering", curvature="exact")
+        m.fix(body.node_set("start"), ("r", "r_x"))
+        tip = int(body.node_set("end")[0])
+        m.add_nodal_moment(tip, 2 * np.pi * soft.E * sec.Iz / 1.0)
+        res = solve_static(m, n_steps=20)
+        gaps.append(np.linalg.norm(m.node_positions(res.q_final, [tip])[0]))
+    print(f"\nexact-curvature roll-up |tip - root| / L: 16 el. {gaps[0]:.2e}, 32 el. {gaps[1]:.2e}")
+    assert gaps[0] < 2e-4 and gaps[1] < 2e-5
+
+
+def test_exact_cable_input_errors():
+    X0 = np.zeros((1, 4, 2)) + [[0, 0], [1, 0], [1, 0], [1, 0]]
+    with pytest.raises(InputError, match="strain"):
+        Cable(X0, 1.0, MAT, 1e-4, 1e-9, strain="true")
+    with pytest.raises(InputError, match="curvature"):
+        Cable(X0, 1.0, MAT, 1e-4, 1e-9, curvature="nonlinear")
+    with pytest.raises(InputError, match="bending_quadrature"):
+        Cable(X0, 1.0, MAT, 1e-4, 1e-9, bending_quadrature=4)
+    # a pre-curved spatial reference has no material frame to measure curvature against
+    with pytest.raises(InputError, match="straight reference"):
+        Cable(arc(0.5, 1.0, 3), 0.5, MAT, 1e-4, 1e-9, curvature="exact")
+    # a subclass of Cable does not silently ignore the options
+    class MyCable(Cable):
+        pass
+    with pytest.raises(InputError, match="ExactCable"):
+        MyCable(X0, 1.0, MAT, 1e-4, 1e-9, strain="engineering")
+    assert type(Cable(X0, 1.0, MAT, 1e-4, 1e-9)) is Cable
+
+
+def test_craig_bampton_on_an_exact_cable():
+    """The reduction sees only K_c (the linear-curvature part, a Kronecker product): its basis
+    keeps rigid motion, the reduced remainder is evaluated in full coordinates (no tensor
+    form: Q_nl is not polynomial), and with every mode kept the reduced static solution is
+    the full one."""
+    from ancflex.mesh.lines import straight_line
+    from ancflex.model import Model
+    from ancflex.reduction import reduce
+    from ancflex.solvers.static import solve_static
+
+    def model():
+        m = Model(2)
+        body = m.add_mesh(straight_line([0.0, 0.0], [1.2, 0.0], 8), material=Material(E=0.7e6, rho=5540.0),
+                          area=0.0018, inertia=1.215e-8, strain="engineering", curvature="exact")
+        m.fix(body.node_set("start"), ("r",))
+        m.fix(body.node_set("end"), ("r",), [1])
+        m.add_nodal_force(int(body.node_set("middle")[0]), [0.0, -200.0])
+        return m, body
+    m, body = model()
+    red = reduce(m, modes=4)
+    # rigid rotation about the pin: in the span, no elastic force
+    th = 0.9
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    q_rot = (m.reference_coordinates().reshape(-1, 2) @ R.T).ravel()
+    assert red.span_residual(q_rot) < 1e-10
+    e = red.project(q_rot)
+    f = red.internal_force(e)
+    assert np.abs(f).max() <= 1e-9 * 0.7e6 * 0.0018
+    # the tensor precomputation falls back to the exact full evaluation for this family
+    e1 = e + 1e-3 * np.random.default_rng(14).standard_normal(e.size)
+    f_full = red.internal_force(e1)
+    red.precompute_tensors()
+    assert any("ExactCable" in why for _, why in red.nonlinear.fallback)
+    assert np.allclose(red.internal_force(e1), f_full, rtol=1e-12, atol=1e-12 * np.abs(f_full).max())
+    # every mode kept: the reduced equilibrium is the full one (axial strain up to 17 %)
+    full = solve_static(m, n_steps=10)
+    m2, _ = model()
+    red_all = reduce(m2, modes="all")
+    res = solve_static(red_all, n_steps=10)
+    q_red = red_all.expand(res.q_final)
+    assert np.abs(q_red - full.q_final).max() < 1e-8

@@ -20,7 +20,7 @@ import scipy.sparse as sp
 
 from .elements._hermite import gauss_legendre, hermite
 from .errors import InputError
-from .sampling import sample
+from .sampling import family_kind, sample
 
 
 class QuadraticDrag:
@@ -41,7 +41,7 @@ class QuadraticDrag:
             for gi in model.bodies[name].groups:
                 g = model.groups[gi]
                 fam = g.family
-                kind = type(fam).__name__
+                kind = family_kind(fam)     # ExactCable counts as a cable
                 if kind not in ("Cable", "Beam3D", "Plate"):
                     continue
                 N, W = sample(fam, n_points)

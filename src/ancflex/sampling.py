@@ -11,8 +11,14 @@ import numpy as np
 from .elements._hermite import gauss_legendre, hermite
 
 
+def family_kind(family) -> str:
+    """The family's class name, ``"Cable"`` also for its formulation subclasses (ExactCable)."""
+    from .elements.cable import Cable
+    return "Cable" if isinstance(family, Cable) else type(family).__name__
+
+
 def sample(family, n: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    name = type(family).__name__
+    name = family_kind(family)
     x, w = gauss_legendre(n)
     if name == "Plate":
         from .elements.plate import _bicubic

@@ -47,6 +47,11 @@ from .base import ElementFamily
 DEFAULT_QUADRATURE = 5
 #: Gauss points of the constant matrices (exact for the mass, degree 6).
 _CONSTANT_QUADRATURE = 4
+#: Gauss points of the exact-curvature bending energy (Exudyn's ANCFCable2D: order 5)
+DEFAULT_BENDING_QUADRATURE = 3
+#: axial strain measures and curvatures of the cable (``Cable(..., strain=, curvature=)``)
+STRAINS = ("green", "engineering")
+CURVATURES = ("linear", "exact")
 
 
 # ----------------------------------------------------------------------------- sections
@@ -259,10 +264,28 @@ class Cable(ElementFamily):
 
     nnodes = 2
     dofnames = ("r", "r_x")
+    def __new__(cls, *args, strain: str = "green", curvature: str = "linear", **kw):
+        # the formulation options pick the class: the seed's split stays ``Cable`` (a
+        # polynomial Q_nl, which the reduced tensors rely on); anything else is an ExactCable
+        if cls is Cable and (strain, curvature) != ("green", "linear"):
+            cls = ExactCable
+        return super().__new__(cls)
 
     def __init__(self, X0, L, material: Material, area, inertia, *, dim: int | None = None,
                  quadrature: int = DEFAULT_QUADRATURE, mean_axial_strain: bool = False,
-                 EI=None):
+                 EI=None, strain: str = "green", curvature: str = "linear",
+                 bending_quadrature: int | None = None):
+        if strain not in STRAINS:
+            raise InputError(f"strain (axial strain measure) must be one of {STRAINS}, got {strain!r}")
+        if curvature not in CURVATURES:
+            raise InputError(f"curvature must be one of {CURVATURES}, got {curvature!r}")
+        if (strain, curvature) != ("green", "linear") and not isinstance(self, ExactCable):
+            raise InputError(f"{type(self).__name__} implements strain = 'green' with curvature "
+                             "= 'linear' only; derive from ExactCable for the other formulations")
+        self.strain, self.curvature = strain, curvature
+        if bending_quadrature is not None and curvature == "linear":
+            raise InputError("bending_quadrature is only used with curvature = 'exact' (the "
+                             "linear curvature is integrated exactly); leave it out")
         self.material = _check_material(material)
         self.X0 = _check_X0(X0, 4, (2, 3))
         self.nel, _, self.dim = self.X0.shape
@@ -277,6 +300,8 @@ class Cable(ElementFamily):
                    _positive_array("EI (bending stiffness)", EI, self.nel, allow_zero=True))
         self.quadrature = _check_quadrature(quadrature)
         self.mean_axial_strain = bool(mean_axial_strain)
+        self.bending_quadrature = _check_quadrature(
+            DEFAULT_BENDING_QUADRATURE if bending_quadrature is None else bending_quadrature)
 
         xi, w = gauss_legendre(self.quadrature)
         self._w = w
@@ -417,6 +442,244 @@ class Cable(ElementFamily):
             raise InputError(f"n (points per element) must be an integer >= 2, got {n!r}")
         H, _, _ = hermite(np.linspace(0.0, 1.0, n), self.L)
         return H @ X
+
+
+# ------------------------------------------------------------------------- ExactCable
+class ExactCable(Cable):
+    """The cable with Exudyn's ANCFCable2D energy: engineering strain, exact curvature.
+
+    Built by ``Cable(..., strain="engineering", curvature="exact")`` (either option alone
+    too); the constructor arguments are those of :class:`Cable` plus
+
+    strain : ``"green"`` | ``"engineering"``
+        ``"green"``: ``eps = 1/2 (r_x . r_x - r0_x . r0_x)`` (the seed's, polynomial);
+        ``"engineering"``: ``eps = |r_x| - |r0_x|`` (Exudyn's ``|r'| - 1`` relative to the
+        reference, which is then stress free; Gerstmayr & Irschik 2008).  The axial energy is
+        ``1/2 int EA eps^2 dx`` either way (or ``1/2 EA L eps_m^2`` with the element mean
+        ``eps_m`` when ``mean_axial_strain``).
+    curvature : ``"linear"`` | ``"exact"``
+        ``"linear"``: ``1/2 int EI |(r - r0)_xx|^2 dx`` (the seed's constant part);
+        ``"exact"``: ``1/2 int EI (K - K0)^2 dx`` with the material measure of curvature
+        ``K = e3 . (r_x x r_xx) / |r_x|^2`` (planar, signed) and ``K0`` that of the reference;
+        spatial: ``1/2 int EI |r_x x r_xx|^2 / |r_x|^4 dx``, for straight references only (a
+        gradient-deficient cable has no material frame, so a pre-curved spatial reference has
+        no direction to measure its curvature change against; use a planar model).
+    bending_quadrature : int
+        Gauss points of the exact-curvature energy (a rational integrand: no rule is exact);
+        default 3, Exudyn's choice (order 5).
+
+    **Split into K_c and Q_nl.**  The constant part stays the linear-curvature bending
+    ``K_c = EI int H_xx^T H_xx dx ⊗ I`` (a Kronecker product, zero on affine fields: what the
+    model's assembly and Craig-Bampton's scalar ``k`` need), and everything else is the
+    nonlinear remainder
+
+    .. math::
+
+        U_{nl}(q) = U_{axial}(q) + U_{bend}(q) - \tfrac12 (q - q_0)^T K_c (q - q_0),
+
+    so ``K_c (q - q0) + Q_nl(q)`` is the exact gradient of the total energy and rigid-motion
+    invariance holds for the total (``U_nl`` alone may be negative).  The tangent at the
+    reference of the total is ``K_c + K_t(q0)``, as the reduction's linearised stiffness
+    uses it.  ``Q_nl`` is not polynomial: the reduced tensors evaluate it in full coordinates.
+    Everything is vectorised over elements and Gauss points; tangents are exact.
+    """
+
+    def __init__(self, X0, L, material: Material, area, inertia, **kw):
+        super().__init__(X0, L, material, area, inertia, **kw)
+        self._a0 = np.sqrt(self._c0)                          # |r0_x| at the axial points
+        if self.curvature == "exact":
+            xi, w = gauss_legendre(self.bending_quadrature)
+            _, self._Hxb, self._Hxxb = hermite(xi, self.L)   # (nel, ngb, 4)
+            self._cwb = self.EI[:, None] * self.L[:, None] * w
+            a0, b0 = self._Hxb @ self.X0, self._Hxxb @ self.X0
+            s0 = np.einsum("egi,egi->eg", a0, a0)
+            if self.dim == 2:
+                self._K0 = (a0[..., 0] * b0[..., 1] - a0[..., 1] * b0[..., 0]) / s0
+            else:
+                k0 = np.linalg.norm(np.cross(a0, b0), axis=-1) / s0
+                bad = k0 * self.L[:, None] > 1e-9
+                if np.any(bad):
+                    e = int(np.flatnonzero(bad.any(axis=1))[0])
+                    raise InputError(
+                        f"curvature = 'exact' on a spatial cable needs a straight reference, "
+                        f"element {e} is curved (curvature {k0[e].max():.3g} 1/m): use "
+                        "curvature = 'linear' or a planar (dim 2) model")
+
+    # ---- axial part --------------------------------------------------------------------
+    def _axial(self, X, tangent: bool):
+        """Axial energy, force and (optionally) tangent per element."""
+        nel, dim = self.nel, self.dim
+        HxT = np.swapaxes(self._Hx, 1, 2)
+        I = np.eye(dim)
+        rx = self._Hx @ X
+        if self.strain == "green":
+            eps = 0.5 * (np.einsum("egi,egi->eg", rx, rx) - self._c0)
+            if self.mean_axial_strain:
+                em = eps @ self._w
+                c = self.EA * self.L
+                g = HxT @ (self._w[:, None] * rx)
+                U, Q = 0.5 * c * em**2, (c * em)[:, None, None] * g
+                if not tangent:
+                    return U, Q, None
+                G = (HxT * self._w) @ self._Hx
+                gf = g.reshape(nel, 4 * dim)
+                K = (c[:, None, None] * gf[:, :, None] * gf[:, None, :]).reshape(nel, 4, dim, 4, dim)
+                K += (c * em)[:, None, None, None, None] * G[:, :, None, :, None] * I[:, None, :]
+                return U, Q, K
+            s = self._cw * eps
+            U, Q = 0.5 * np.einsum("eg,eg->e", self._cw, eps**2), HxT @ (s[..., None] * rx)
+            if not tangent:
+                return U, Q, None
+            V = (self._Hx[..., :, None] * rx[..., None, :]).reshape(nel, -1, 4 * dim)
+            K = (np.swapaxes(V, 1, 2) @ (self._cw[..., None] * V)).reshape(nel, 4, dim, 4, dim)
+            K += ((HxT * s[:, None, :]) @ self._Hx)[:, :, None, :, None] * I[:, None, :]
+            return U, Q, K
+        # engineering strain eps = |r_x| - |r0_x|: d eps = t . d r_x, t = r_x / |r_x|,
+        # d^2 eps = (I - t t^T) / |r_x|
+        n = np.sqrt(np.einsum("egi,egi->eg", rx, rx))
+        eps = n - self._a0
+        t = rx / n[..., None]
+        V = (self._Hx[..., :, None] * t[..., None, :]).reshape(nel, -1, 4 * dim)  # d eps / dX
+        if self.mean_axial_strain:
+            em = eps @ self._w
+            c = self.EA * self.L
+            g = HxT @ (self._w[:, None] * t)                               # d eps_m / dX
+            U, Q = 0.5 * c * em**2, (c * em)[:, None, None] * g
+            if not tangent:
+                return U, Q, None
+            gf = g.reshape(nel, 4 * dim)
+            K = c[:, None, None] * gf[:, :, None] * gf[:, None, :]
+            sg = (c * em)[:, None] * self._w / n                           # (nel, ng)
+            K -= np.swapaxes(V, 1, 2) @ (sg[..., None] * V)
+            K = K.reshape(nel, 4, dim, 4, dim)
+            K += ((HxT * sg[:, None, :]) @ self._Hx)[:, :, None, :, None] * I[:, None, :]
+            return U, Q, K
+        N = self._cw * eps                                                 # EA eps L w_g
+        U, Q = 0.5 * np.einsum("eg,eg->e", self._cw, eps**2), HxT @ (N[..., None] * t)
+        if not tangent:
+            return U, Q, None
+        sg = N / n
+        K = np.swapaxes(V, 1, 2) @ ((self._cw - sg)[..., None] * V)
+        K = K.reshape(nel, 4, dim, 4, dim)
+        K += ((HxT * sg[:, None, :]) @ self._Hx)[:, :, None, :, None] * I[:, None, :]
+        return U, Q, K
+
+    # ---- bending part --------------------------------------------------------------------
+    def _bending_point(self, a, b, tangent: bool):
+        """Bending energy density (times ``L w``) and its derivatives with respect to
+        ``a = r_x`` and ``b = r_xx`` at every bending point."""
+        cw = self._cwb
+        s = np.einsum("egi,egi->eg", a, a)
+        if self.dim == 2:
+            # K = (a x b) / s = a^T P b / s with P = [[0, 1], [-1, 0]]
+            Pb = np.stack([b[..., 1], -b[..., 0]], axis=-1)
+            PTa = np.stack([-a[..., 1], a[..., 0]], axis=-1)
+            K = (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]) / s
+            dK = K - self._K0
+            Ka = Pb / s[..., None] - 2.0 * (K / s)[..., None] * a
+            Kb = PTa / s[..., None]
+            m = cw * dK                                   # bending moment times L w
+            u = 0.5 * cw * dK**2
+            ga, gb = m[..., None] * Ka, m[..., None] * Kb
+            if not tangent:
+                return u, ga, gb, None
+            s2 = (s * s)[..., None, None]
+            aa = a[..., :, None] * a[..., None, :]
+            I = np.eye(2)
+            P = np.array([[0.0, 1.0], [-1.0, 0.0]])
+            Kaa = (-2.0 * (Pb[..., :, None] * a[..., None, :] + a[..., :, None] * Pb[..., None, :]) / s2
+                   - 2.0 * (K / s)[..., None, None] * I + 8.0 * (K / s**2)[..., None, None] * aa)
+            Kab = P / s[..., None, None] - 2.0 * a[..., :, None] * PTa[..., None, :] / s2
+            c = cw[..., None, None]
+            mm = m[..., None, None]
+            Haa = c * Ka[..., :, None] * Ka[..., None, :] + mm * Kaa
+            Hab = c * Ka[..., :, None] * Kb[..., None, :] + mm * Kab
+            Hbb = c * Kb[..., :, None] * Kb[..., None, :]
+            return u, ga, gb, (Haa, Hab, Hbb)
+        # spatial, straight reference: u = 1/2 EI f / s^2, f = |a x b|^2 = s beta - gamma^2
+        beta = np.einsum("egi,egi->eg", b, b)
+        gam = np.einsum("egi,egi->eg", a, b)
+        f = s * beta - gam**2
+        fa = 2.0 * beta[..., None] * a - 2.0 * gam[..., None] * b
+        fb = 2.0 * s[..., None] * b - 2.0 * gam[..., None] * a
+        h = 0.5 * cw
+        u = h * f / s**2
+        ua = fa / (s**2)[..., None] - 4.0 * (f / s**3)[..., None] * a
+        ub = fb / (s**2)[..., None]
+        ga, gb = h[..., None] * ua, h[..., None] * ub
+        if not tangent:
+            return u, ga, gb, None
+        I = np.eye(3)
+        o = lambda x, y: x[..., :, None] * y[..., None, :]      # outer product per point
+        S2, S3, S4 = ((s**k)[..., None, None] for k in (2, 3, 4))
+        fS = f[..., None, None]
+        uaa = ((2.0 * beta[..., None, None] * I - 2.0 * o(b, b)) / S2
+               - 4.0 * (o(fa, a) + o(a, fa)) / S3 - 4.0 * fS * I / S3 + 24.0 * fS * o(a, a) / S4)
+        uab = (4.0 * o(a, b) - 2.0 * o(b, a) - 2.0 * gam[..., None, None] * I) / S2 - 4.0 * o(a, fb) / S3
+        ubb = (2.0 * s[..., None, None] * I - 2.0 * o(a, a)) / S2
+        c = h[..., None, None]
+        return u, ga, gb, (c * uaa, c * uab, c * ubb)
+
+    def _bending(self, X, tangent: bool):
+        """Exact-curvature bending minus the linear-curvature constant part, per element."""
+        Hx, Hxx = self._Hxb, self._Hxxb
+        u, ga, gb, Hp = self._bending_point(Hx @ X, Hxx @ X, tangent)
+        k = self.scalar_stiffness()
+        d = X - self.X0
+        kd = np.einsum("eab,ebi->eai", k, d)
+        U = u.sum(axis=1) - 0.5 * np.einsum("eai,eai->e", d, kd)
+        Q = np.swapaxes(Hx, 1, 2) @ ga + np.swapaxes(Hxx, 1, 2) @ gb - kd
+        if not tangent:
+            return U, Q, None
+        Haa, Hab, Hbb = Hp
+        K = (np.einsum("ega,egb,egij->eaibj", Hx, Hx, Haa, optimize=True)
+             + np.einsum("ega,egb,egij->eaibj", Hx, Hxx, Hab, optimize=True)
+             + np.einsum("ega,egb,egji->eaibj", Hxx, Hx, Hab, optimize=True)
+             + np.einsum("ega,egb,egij->eaibj", Hxx, Hxx, Hbb, optimize=True))
+        K -= k[:, :, None, :, None] * np.eye(self.dim)[None, None, :, None, :]
+        return U, Q, K
+
+    def _evaluate(self, X, tangent: bool):
+        X = self._check_X(X)
+        U, Q, K = self._axial(X, tangent)
+        if self.curvature == "exact":
+            Ub, Qb, Kb = self._bending(X, tangent)
+            U, Q = U + Ub, Q + Qb
+            if tangent:
+                K = K + Kb
+        return U, Q, K
+
+    # ---- ElementFamily ---------------------------------------------------------------
+    def axial_strain(self, X) -> np.ndarray:
+        """Axial strain (of the chosen measure) at the Gauss points, or its element mean."""
+        X = self._check_X(X)
+        if self.strain == "green":
+            return super().axial_strain(X)
+        rx = self._Hx @ X
+        eps = np.sqrt(np.einsum("egi,egi->eg", rx, rx)) - self._a0
+        return (eps @ self._w)[:, None] if self.mean_axial_strain else eps
+
+    def curvature_at_points(self, X) -> np.ndarray:
+        """Material curvature ``K`` (planar: signed; spatial: ``|r_x x r_xx| / |r_x|^2``) at
+        the bending points, shape (nel, ngb); only with ``curvature = 'exact'``."""
+        if self.curvature != "exact":
+            raise InputError("curvature_at_points needs curvature = 'exact'")
+        X = self._check_X(X)
+        a, b = self._Hxb @ X, self._Hxxb @ X
+        s = np.einsum("egi,egi->eg", a, a)
+        if self.dim == 2:
+            return (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]) / s
+        return np.linalg.norm(np.cross(a, b), axis=-1) / s
+
+    def nonlinear_energy(self, X) -> np.ndarray:
+        return self._evaluate(X, False)[0]
+
+    def nonlinear_force(self, X) -> np.ndarray:
+        return self._evaluate(X, False)[1]
+
+    def nonlinear_force_and_tangent(self, X) -> tuple[np.ndarray, np.ndarray]:
+        _, Q, K = self._evaluate(X, True)
+        return Q, K
 
 
 def cable2d(X0, L, material: Material, area, inertia, **kw) -> Cable:

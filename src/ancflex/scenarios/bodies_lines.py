@@ -5,7 +5,12 @@ Keys (every one checked, unknown keys rejected):
 ``type = "cable"``
     ``length`` [m], ``elements``, ``start`` (default origin), ``direction`` (default +x; any
     non-zero vector, normalised), the section (below), ``mean_axial_strain`` (default
-    false), ``quadrature`` (Gauss points for the axial energy, default 5: exact).
+    false), ``quadrature`` (Gauss points for the axial energy, default 5: exact),
+    ``strain`` (``"green"``, default, or ``"engineering"``: ``|r_x| - |r0_x|``),
+    ``curvature`` (``"linear"``, default: ``r_xx``, or ``"exact"``: the material curvature
+    ``(r_x x r_xx) / |r_x|^2`` of Exudyn's ANCFCable2D; spatial cables only on straight
+    lines) and, with ``curvature = "exact"`` only, ``bending_quadrature`` (default 3); see
+    :class:`ancflex.elements.cable.ExactCable` and docs/cable.md for which to use when.
 ``type = "beam3d"`` (3D models)
     ``length``, ``elements``, ``start``, ``direction``, ``y_axis`` (the section's y axis,
     made normal to the line; default global y, or z for a line along y), ``section`` (a
@@ -14,7 +19,8 @@ Keys (every one checked, unknown keys rejected):
     ``section_strain`` (``"nodal"``/``"interpolated"``).
 ``type = "net"`` (3D models)
     ``size = [Lx, Ly]``, ``meshes = [nx, ny]``, ``elements_per_cell`` (default 1),
-    ``origin``, ``e1``, ``e2``, the section, ``mean_axial_strain``, ``quadrature``.  With
+    ``origin``, ``e1``, ``e2``, the section, ``mean_axial_strain``, ``quadrature``,
+    ``strain``, ``curvature``, ``bending_quadrature`` (as for a cable).  With
     ``elements_per_cell > 1`` the interior nodes of the cables carry one unused gradient:
     fix them (``[[constraints]] type = "fix", nodes = "unused_r_y", kinds = ["r_y"]`` and
     the same for ``unused_r_x``), see :func:`ancflex.mesh.lines.net`.
@@ -30,7 +36,7 @@ import math
 
 import numpy as np
 
-from ..elements.cable import Section
+from ..elements.cable import CURVATURES, STRAINS, Section
 from ..errors import InputError, ScenarioError
 from ..mesh.lines import net, straight_line
 from .loader import body_type
@@ -88,12 +94,24 @@ def _mesh(t: Table, fn, *args, **kw):
         raise ScenarioError(t.path, str(exc)) from exc
 
 
+def _cable_formulation(t: Table, params: dict) -> dict:
+    """``mean_axial_strain``, ``quadrature``, ``strain``, ``curvature``, ``bending_quadrature``."""
+    params["mean_axial_strain"] = t.get("mean_axial_strain", bool, False)
+    params["quadrature"] = t.get("quadrature", int, 5, check=at_least(1))
+    params["strain"] = t.get("strain", str, "green", choices=STRAINS)
+    params["curvature"] = t.get("curvature", str, "linear", choices=CURVATURES)
+    if "bending_quadrature" in t.data:
+        if params["curvature"] != "exact":
+            raise ScenarioError(t.key("bending_quadrature"), "is only used with curvature = "
+                                "'exact' (the linear curvature is integrated exactly); remove it")
+        params["bending_quadrature"] = t.get("bending_quadrature", int, check=at_least(1))
+    return params
+
+
 @body_type("cable")
 def _cable(t: Table, dim: int):
     start, end, nel = _line_geometry(t, dim)
-    params = _cable_section(t, dim)
-    params["mean_axial_strain"] = t.get("mean_axial_strain", bool, False)
-    params["quadrature"] = t.get("quadrature", int, 5, check=at_least(1))
+    params = _cable_formulation(t, _cable_section(t, dim))
     return _mesh(t, straight_line, start, end, nel, family="cable"), params
 
 
@@ -123,9 +141,7 @@ def _net(t: Table, dim: int):
     origin = t.get("origin", ("vector", 3), [0.0, 0.0, 0.0])
     e1 = t.get("e1", ("vector", 3), [1.0, 0.0, 0.0])
     e2 = t.get("e2", ("vector", 3), [0.0, 1.0, 0.0])
-    params = _cable_section(t, 3)
-    params["mean_axial_strain"] = t.get("mean_axial_strain", bool, False)
-    params["quadrature"] = t.get("quadrature", int, 5, check=at_least(1))
+    params = _cable_formulation(t, _cable_section(t, 3))
     mesh = _mesh(t, net, size[0], size[1], meshes[0], meshes[1], elements_per_cell=epc,
                  origin=origin, e1=e1, e2=e2)
     return mesh, params
