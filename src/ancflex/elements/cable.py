@@ -490,6 +490,11 @@ class ExactCable(Cable):
         if self.curvature == "exact":
             xi, w = gauss_legendre(self.bending_quadrature)
             _, self._Hxb, self._Hxxb = hermite(xi, self.L)   # (nel, ngb, 4)
+            # B maps the element vector (a, i) to (r_x, r_xx) at each point: (nel, ngb, 2 dim, 4 dim)
+            D = np.stack([self._Hxb, self._Hxxb], axis=2)     # (nel, ngb, 2, 4)
+            I = np.eye(self.dim)
+            self._Bop = (D[:, :, :, None, :, None] * I[None, None, None, :, None, :]).reshape(
+                self.nel, -1, 2 * self.dim, 4 * self.dim)
             self._cwb = self.EI[:, None] * self.L[:, None] * w
             a0, b0 = self._Hxb @ self.X0, self._Hxxb @ self.X0
             s0 = np.einsum("egi,egi->eg", a0, a0)
@@ -632,10 +637,11 @@ class ExactCable(Cable):
         if not tangent:
             return U, Q, None
         Haa, Hab, Hbb = Hp
-        K = (np.einsum("ega,egb,egij->eaibj", Hx, Hx, Haa, optimize=True)
-             + np.einsum("ega,egb,egij->eaibj", Hx, Hxx, Hab, optimize=True)
-             + np.einsum("ega,egb,egji->eaibj", Hxx, Hx, Hab, optimize=True)
-             + np.einsum("ega,egb,egij->eaibj", Hxx, Hxx, Hbb, optimize=True))
+        # point Hessian in (r_x, r_xx), then K = sum_g B^T H B (batched small products)
+        H = np.concatenate([np.concatenate([Haa, Hab], axis=-1),
+                            np.concatenate([np.swapaxes(Hab, -1, -2), Hbb], axis=-1)], axis=-2)
+        B = self._Bop
+        K = (np.swapaxes(B, -1, -2) @ (H @ B)).sum(axis=1).reshape(self.nel, 4, self.dim, 4, self.dim)
         K -= k[:, :, None, :, None] * np.eye(self.dim)[None, None, :, None, :]
         return U, Q, K
 
