@@ -407,13 +407,12 @@ def test_craig_bampton_on_an_exact_cable():
         m = Model(2)
         body = m.add_mesh(straight_line([0.0, 0.0], [1.2, 0.0], 8), material=Material(E=0.7e6, rho=5540.0),
                           area=0.0018, inertia=1.215e-8, strain="engineering", curvature="exact")
-        m.fix(body.node_set("start"), ("r",))
-        m.fix(body.node_set("end"), ("r",), [1])
-        m.add_nodal_force(int(body.node_set("middle")[0]), [0.0, -200.0])
+        m.fix(body.node_set("start"), ("r", "r_x"))
+        m.add_nodal_force(int(body.node_set("end")[0]), [0.0, -100.0])
         return m, body
     m, body = model()
     red = reduce(m, modes=4)
-    # rigid rotation about the pin: in the span, no elastic force
+    # rigid rotation about the root: in the span, no elastic force
     th = 0.9
     R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     q_rot = (m.reference_coordinates().reshape(-1, 2) @ R.T).ravel()
@@ -427,7 +426,7 @@ def test_craig_bampton_on_an_exact_cable():
     red.precompute_tensors()
     assert any("ExactCable" in why for _, why in red.nonlinear.fallback)
     assert np.allclose(red.internal_force(e1), f_full, rtol=1e-12, atol=1e-12 * np.abs(f_full).max())
-    # every mode kept: the reduced equilibrium is the full one (axial strain up to 17 %)
+    # every mode kept: the reduced equilibrium is the full one (axial strain up to 16 %)
     full = solve_static(m, n_steps=10)
     m2, _ = model()
     red_all = reduce(m2, modes="all")

@@ -8,7 +8,9 @@ Top-level tables
 ``[[bodies]]``   name, type (``plate``; line types once their builders exist), material,
                  geometry and mesh keys of the type
 ``[[constraints]]``  type = pin | clamp | simple_support | fix; body; nodes (a node-set name or
-                 a list of node numbers of the body); for ``fix``: kinds, components
+                 a list of node numbers of the body); for ``fix``: kinds, components.
+                 ``simple_support`` fixes ``r`` and, on plates and nets, the gradient along
+                 the supported edge(s) (:func:`simple_support`)
 ``[loads]``      gravity = [gx, gy, gz]; ``[[loads.nodal]]`` body, nodes, force, moment, kind;
                  ``[[loads.pressure]]`` body, p
 ``[static]``     n_steps, tol
@@ -226,6 +228,53 @@ def _nodes(body: Body, spec, key: str) -> np.ndarray:
     raise ScenarioError(key, f"must be a node-set name or a list of node numbers, got {spec!r}")
 
 
+#: edge node sets of plates and nets and the gradient that is tangent to each edge
+EDGE_TANGENTS = {"edge_x0": "r_y", "edge_x1": "r_y", "edge_y0": "r_x", "edge_y1": "r_x"}
+
+
+def simple_support(model: Model, body: Body, nodes: np.ndarray, spec, key: str) -> None:
+    """A simple support: the positions, and on a surface the gradient along the edge.
+
+    On a line body (cable, beam) it fixes the positions only (a pin).  On a body with edge
+    node sets (plates, nets) the supported edge keeps its tangent: ``r`` and ``r_y`` on an
+    edge ``x = const``, ``r`` and ``r_x`` on ``y = const``.  For a named edge set that edge is
+    meant; for any other selection (``"boundary"``, a node list) each node gets the tangent
+    of every edge along which the selection runs (two neighbouring nodes of the edge both
+    selected), so a corner of two supported edges keeps both; a selected node on no such
+    edge is an error (a point support is a ``pin``).
+    """
+    kinds = model.node_kinds[int(nodes[0])]
+    edges = {k: body.node_sets[k] for k in EDGE_TANGENTS
+             if k in body.node_sets and body.node_sets[k].size >= 2}
+    if not edges or not {"r_x", "r_y"} <= set(kinds):
+        model.fix(nodes, ("r",), name=key)
+        return
+    if isinstance(spec, str) and spec in EDGE_TANGENTS:
+        model.fix(nodes, ("r", EDGE_TANGENTS[spec]), name=key)
+        return
+    ref = model.reference_coordinates_scalar()
+    tangent = {"r_x": set(), "r_y": set()}
+    selected = set(int(n) for n in nodes)
+    for name, ids in edges.items():
+        pos = ref[[model.scalar_index(int(n), "r") for n in ids]]
+        order = np.argsort((pos - pos[0]) @ (pos[-1] - pos[0]))   # along the edge
+        ids = np.asarray(ids)[order]
+        for a, b in zip(ids[:-1], ids[1:]):
+            if int(a) in selected and int(b) in selected:
+                tangent[EDGE_TANGENTS[name]].update((int(a), int(b)))
+    lonely = sorted(selected - tangent["r_x"] - tangent["r_y"])
+    if lonely:
+        local = np.searchsorted(body.nodes, lonely)
+        raise ScenarioError(key + ".nodes", f"simple_support: node(s) {local[:8].tolist()} of body "
+                            f"'{body.name}' lie on no supported edge (a simple support runs along "
+                            "an edge: select at least two neighbouring edge nodes); use type = "
+                            "'pin' for a point support, or type = 'fix' with kinds")
+    model.fix(nodes, ("r",), name=key)
+    for kind, ids in tangent.items():
+        if ids:
+            model.fix(np.array(sorted(ids)), (kind,), name=key)
+
+
 def build_model(sc: Scenario) -> Model:
     """Build the full model a scenario describes."""
     model = Model(sc.dim)
@@ -243,12 +292,7 @@ def build_model(sc: Scenario) -> Model:
             elif c["type"] == "clamp":
                 model.fix(nodes, model.node_kinds[nodes[0]], name=c["key"])
             elif c["type"] == "simple_support":
-                kinds = ("r",)
-                if isinstance(c["nodes"], str) and c["nodes"] in ("edge_x0", "edge_x1"):
-                    kinds = ("r", "r_y")      # the edge x = const keeps its tangent r_y
-                elif isinstance(c["nodes"], str) and c["nodes"] in ("edge_y0", "edge_y1"):
-                    kinds = ("r", "r_x")
-                model.fix(nodes, kinds, name=c["key"])
+                simple_support(model, body, nodes, c["nodes"], c["key"])
             else:
                 kinds = c["kinds"]
                 if isinstance(kinds, str):
