@@ -433,3 +433,95 @@ def test_craig_bampton_on_an_exact_cable():
     res = solve_static(red_all, n_steps=10)
     q_red = red_all.expand(res.q_final)
     assert np.abs(q_red - full.q_final).max() < 1e-8
+
+
+PENDULUM = dict(L=1.2, A=0.0018, I=1.215e-8, rho=5540.0, E=0.7e6, g=9.81)
+
+
+def exudyn_pendulum_tip(nel, h, t_end):
+    """Exudyn's ANCFCable2D flexible pendulum (benchmarks/bench_cable_formulations_exudyn.py)."""
+    exu = pytest.importorskip("exudyn")
+    from exudyn.itemInterface import (
+        CoordinateConstraint,
+        LoadMassProportional,
+        MarkerBodyMass,
+        MarkerNodeCoordinate,
+        NodePoint2DSlope1,
+        NodePointGround,
+        ObjectANCFCable2D,
+    )
+    P = PENDULUM
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    le = P["L"] / nel
+    nodes = [mbs.AddNode(NodePoint2DSlope1(referenceCoordinates=[i * le, 0.0, 1.0, 0.0]))
+             for i in range(nel + 1)]
+    for i in range(nel):
+        b = mbs.AddObject(ObjectANCFCable2D(length=le, massPerLength=P["rho"] * P["A"],
+                                            bendingStiffness=P["E"] * P["I"],
+                                            axialStiffness=P["E"] * P["A"],
+                                            nodeNumbers=[nodes[i], nodes[i + 1]]))
+        mm = mbs.AddMarker(MarkerBodyMass(bodyNumber=b))
+        mbs.AddLoad(LoadMassProportional(markerNumber=mm, loadVector=[0.0, -P["g"], 0.0]))
+    ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
+    gm = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=ground, coordinate=0))
+    for c in range(2):
+        mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=nodes[0], coordinate=c))
+        mbs.AddObject(CoordinateConstraint(markerNumbers=[gm, mc]))
+    mbs.Assemble()
+    ss = exu.SimulationSettings()
+    ti = ss.timeIntegration
+    ti.numberOfSteps, ti.endTime = int(round(t_end / h)), t_end
+    ti.generalizedAlpha.spectralRadius = 0.8
+    ti.newton.relativeTolerance, ti.newton.absoluteTolerance = 1e-8, 1e-10
+    ti.verboseMode, ti.adaptiveStep = 0, False
+    ss.solution.file.write = False
+    ss.parallel.numberOfThreads = 1
+    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+    assert exu.MainSolverImplicitSecondOrder().SolveSystem(mbs, ss) is not False
+    return np.asarray(mbs.GetNodeOutput(nodes[-1], exu.OutputVariableType.Position)[:2])
+
+
+def test_stretched_pendulum_matches_exudyn_ancfcable2d():
+    """The flexible pendulum (chord stretched ~30 %, nodal |r_x| - 1 up to 0.45): with
+    Exudyn's energy the tip at t = 1 s agrees with Exudyn's ANCFCable2D (same mesh, same
+    generalized-alpha, h = 2e-3 here) to ~1e-4 mm at 8 elements (goal: 1 mm; 16 and 64 in the
+    benchmark); the seed's formulation is ~200 mm away."""
+    from ancflex.integrate import simulate
+    from ancflex.mesh.lines import straight_line
+    from ancflex.model import Model
+    P, nel, h, t_end = PENDULUM, 8, 2e-3, 1.0      # the benchmark: h = 1e-3
+    ref = exudyn_pendulum_tip(nel, h, t_end)
+    m = Model(2)
+    body = m.add_mesh(straight_line([0.0, 0.0], [P["L"], 0.0], nel),
+                      material=Material(E=P["E"], rho=P["rho"]), area=P["A"], inertia=P["I"],
+                      strain="engineering", curvature="exact")
+    m.fix(body.node_set("start"), ("r",))
+    m.set_gravity([0.0, -P["g"]])
+    sol = simulate(m, (0.0, t_end), h, rho_inf=0.8, rtol=1e-8, atol=1e-10, progress=False)
+    tip = m.node_positions(sol.q[-1], body.node_set("end"))[0]
+    print(f"\npendulum tip at 1 s, 8 elements: ancflex {tip}, Exudyn {ref}, "
+          f"difference {1e3 * np.linalg.norm(tip - ref):.2e} mm")
+    assert np.linalg.norm(tip - ref) < 1e-5          # 0.01 mm; 1 mm is the goal
+
+
+def test_cable_formulation_scenario_keys(tmp_path):
+    from ancflex.errors import ScenarioError
+    from ancflex.scenarios.loader import build_model, parse_scenario
+
+    def scenario(**keys):
+        body = {"name": "c", "type": "cable", "material": "s", "length": 1.0, "elements": 2,
+                "area": 1e-4, "inertia": 1e-9, **keys}
+        return parse_scenario({"model": {"dim": 2}, "materials": {"s": {"E": 1e7, "rho": 1e3}},
+                               "bodies": [body]})
+    fam = build_model(scenario(strain="engineering", curvature="exact",
+                               bending_quadrature=4)).groups[0].family
+    assert type(fam).__name__ == "ExactCable" and fam.strain == "engineering"
+    assert fam.curvature == "exact" and fam.bending_quadrature == 4
+    assert type(build_model(scenario()).groups[0].family) is Cable
+    with pytest.raises(ScenarioError, match=r"bodies\[0\]\.strain.*'green', 'engineering'"):
+        scenario(strain="true")
+    with pytest.raises(ScenarioError, match=r"bodies\[0\]\.curvature"):
+        scenario(curvature="nonlinear")
+    with pytest.raises(ScenarioError, match=r"bodies\[0\]\.bending_quadrature.*curvature = 'exact'"):
+        scenario(bending_quadrature=4)
