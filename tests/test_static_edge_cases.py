@@ -212,6 +212,11 @@ def test_partly_held_bodies():
     m.add_nodal_force(int(b.node_set("corner_11")[0]), [0.0, 0.0, -1.0])
     with pytest.raises(UnsupportedError, match=r"3 free rigid motions: rotation about every axis through \(0, 0, 0\)"):
         solve_static(m, n_steps=1)
+    # the same through a Craig-Bampton reduced system (its basis holds rigid motion exactly)
+    from ancflex.reduction import reduce
+    red = reduce(m, boundary=["corner_00", "corner_11"], modes=3)
+    with pytest.raises(UnsupportedError, match=r"3 free rigid motions: rotation about every axis"):
+        solve_static(red, n_steps=1)
     # pinned at two corners it still turns about the line through them
     m.fix(b.node_set("corner_11"), ("r",))
     with pytest.raises(UnsupportedError, match=r"1 free rigid motion: rotation about \(1, 1, 0\) through \(.*\)"):

@@ -11,8 +11,9 @@ nothing when the constraints are consistent, and its multiplier is then not uniq
   exactly when an earlier row selects the same coordinate (``O(m)``).
 * Otherwise a column-pivoted (rank-revealing) Householder QR of the row-normalised
   ``C_q^T``: the rank is the number of diagonal entries of ``R`` above ``rtol |R_00|``, and
-  the rows that the pivoting leaves beyond the rank are the dependent ones.  Dense, so only
-  up to :data:`DENSE_QR_LIMIT` entries; larger general systems are not checked.
+  the rows that the pivoting leaves beyond the rank are the dependent ones.  Dense over the
+  coordinates the constraints touch, so only up to :data:`DENSE_QR_LIMIT` entries; larger
+  general systems are not checked (logged).
 """
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ log = logging.getLogger(__name__)
 
 #: relative size of the orthogonal part below which a (normalised) row is dependent
 DEPENDENCY_RTOL = 1e-10
-#: largest ``m * ndof`` checked by the dense QR (general constraints)
-DENSE_QR_LIMIT = 50_000_000
+#: largest ``m * (coordinates touched)`` checked by the dense QR (general constraints)
+DENSE_QR_LIMIT = 20_000_000
 
 
 @dataclass
@@ -78,11 +79,12 @@ def dependent_rows(Cq, *, rtol: float = DEPENDENCY_RTOL) -> np.ndarray | None:
         _, first = np.unique(cols[rows], return_index=True)
         dup = np.setdiff1d(rows, rows[first])
         return np.union1d(dup, zero)
-    if m * n > DENSE_QR_LIMIT:
+    cols = np.unique(Cq.indices)                   # only the coordinates constraints touch
+    if m * cols.size > DENSE_QR_LIMIT:
         log.info("constraint dependency not checked: %d rows x %d coordinates is above the "
-                 "dense QR limit", m, n)
+                 "dense QR limit", m, cols.size)
         return None
-    A = Cq.toarray()
+    A = Cq[:, cols].toarray()
     norms = np.linalg.norm(A, axis=1)
     A[norms > 0] /= norms[norms > 0, None]
     R, perm = sla.qr(A.T, mode="r", pivoting=True, check_finite=False)

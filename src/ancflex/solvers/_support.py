@@ -153,10 +153,11 @@ def free_rigid_motions(system, t: float, q: np.ndarray, Cq=None, rows=None) -> l
         rn = np.sqrt(np.asarray(Cq.multiply(Cq).sum(axis=1)).ravel())
         rn[rn == 0] = 1.0
         A = np.asarray(Cq @ B) / rn[:, None]
-        _, s, Vt = np.linalg.svd(A, full_matrices=True)
-        s_all = np.zeros(k)
-        s_all[: s.size] = s
-        free = Vt[s_all < FREE_RTOL]
+        if A.shape[0] < k:                                  # pad: the k x k R below
+            A = np.vstack([A, np.zeros((k - A.shape[0], k))])
+        R = np.linalg.qr(A, mode="r")                       # k x k, however many rows
+        _, s, Vt = np.linalg.svd(R)
+        free = Vt[s < FREE_RTOL]
     if free.shape[0] == 0:
         return []
     out, j = [], 0
