@@ -14,7 +14,9 @@ Conventions (shared by every family)
   ``K_c,e = k ⊗ I_dim``.  Families return only the scalar ``m`` and ``k``.
 * Equation of motion: ``M q'' + K_c (q - q0) + Q_nl(q) = Q_ext``.  ``Q_nl`` is the
   Green-Lagrange membrane/axial (and, for the 24-DOF beam, shear and cross-section) force,
-  the gradient of ``nonlinear_energy``; its tangent is the exact derivative.
+  the gradient of ``nonlinear_energy``; its tangent is the exact derivative.  (The
+  :class:`~ancflex.elements.cable.ExactCable` puts the whole remainder of its energy beyond
+  ``K_c`` there: engineering strain, exact curvature.)
 """
 from __future__ import annotations
 

@@ -26,6 +26,11 @@ Elastic energy, split as the seed asks (METHOD.md section 2):
   improvement: one averaged strain per element removes the spurious coupling of axial and
   bending strain that the pointwise ``|r_x|^2`` of a bent Hermite cubic produces).
 
+* ``strain = "engineering"`` (``|r_x| - |r0_x|``) and ``curvature = "exact"`` (the material
+  curvature ``(r_x x r_xx) / |r_x|^2``: Exudyn's ANCFCable2D energy, for strongly stretched
+  cables) are options; they build an :class:`ExactCable`, which keeps the linear-curvature
+  bending as ``K_c`` and puts the rest of its energy into ``Q_nl`` (docs/cable.md, section 6).
+
 Quadrature: ``r_x`` is quadratic in ``x``, ``eps`` quartic and ``eps^2`` of degree 8, so the
 default 5-point Gauss rule (exact to degree 9) integrates the pointwise axial energy exactly;
 the mean strain needs degree 4 (3 points).  Mass (degree 6) and bending (degree 2) always use
@@ -253,6 +258,11 @@ class Cable(ElementFamily):
         Use one mean axial strain per element (see module docstring).
     EI : float or array_like (nel,), optional
         Bending stiffness overriding ``E * inertia``.
+    strain : ``"green"`` (default) or ``"engineering"``
+    curvature : ``"linear"`` (default) or ``"exact"``
+    bending_quadrature : int, optional
+        The formulation: anything but the default gives an :class:`ExactCable` (see there;
+        ``bending_quadrature``, default 3, only with ``curvature="exact"``).
 
     Examples
     --------
