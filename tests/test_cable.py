@@ -309,6 +309,23 @@ def test_exact_cable_is_rigid_motion_invariant(strain, curvature, mean):
             assert np.abs(fam.constant_energy(X)).max() > 1e-6 * scale * fam.L.max()
 
 
+@pytest.mark.parametrize("mean", [False, True])
+def test_spatial_exact_cable_reduces_to_the_planar_one_in_a_plane(mean):
+    """A planar motion of a spatial cable has the planar energy and force: |r_x x r_xx|^2 is
+    the square of the planar (signed) cross product."""
+    rng = np.random.default_rng(15)
+    p2 = exact_family(2, "engineering", "exact", mean, rng)
+    X0 = np.concatenate([p2.X0, np.zeros(p2.X0.shape[:2] + (1,))], axis=-1)
+    p3 = Cable(X0, p2.L, MAT, SEC.A, SEC.Iz, strain="engineering", curvature="exact",
+               mean_axial_strain=mean)
+    X2 = p2.X0 + 0.2 * rng.standard_normal(p2.X0.shape)
+    X3 = np.concatenate([X2, np.zeros(X2.shape[:2] + (1,))], axis=-1)
+    assert np.allclose(p3.nonlinear_energy(X3), p2.nonlinear_energy(X2), rtol=1e-12)
+    Q3 = p3.nonlinear_force(X3)
+    assert np.allclose(Q3[..., :2], p2.nonlinear_force(X2), rtol=1e-11, atol=1e-9 * np.abs(Q3).max())
+    assert np.abs(Q3[..., 2]).max() <= 1e-12 * np.abs(Q3).max()
+
+
 def test_engineering_strain_in_uniform_stretch():
     """Stretching by lambda: end force EA (lambda - 1) along the cable, energy
     1/2 EA (lambda - 1)^2 L (Green: EA (lambda^2 - 1)/2 * lambda)."""
