@@ -185,7 +185,7 @@ def _independent_constraint_rows(system, t, q, m):
     msg = (f"static: {dep.size} constraint row(s) repeat others and are dropped (their "
            f"reactions are reported as 0): {describe_rows(dep, owners)}. Typical cause: "
            "supports that meet at a node (plate corners) fix it twice")
-    log.warning(msg)
+    log.info(msg)                         # the warning says it (no second copy on stderr)
     warnings.warn(msg, RedundantConstraintWarning, stacklevel=3)
     return np.setdiff1d(np.arange(m), dep), dep
 
