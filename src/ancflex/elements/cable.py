@@ -639,9 +639,10 @@ class ExactCable(Cable):
         """Exact-curvature bending minus the linear-curvature constant part, per element."""
         Hx, Hxx = self._Hxb, self._Hxxb
         u, ga, gb, Hp = self._bending_point(Hx @ X, Hxx @ X, tangent)
-        k = self.scalar_stiffness()
+        if self._k is None:
+            self.scalar_stiffness()
         d = X - self.X0
-        kd = np.einsum("eab,ebi->eai", k, d)
+        kd = self._k @ d                                      # the constant part's force
         U = u.sum(axis=1) - 0.5 * np.einsum("eai,eai->e", d, kd)
         Q = np.swapaxes(Hx, 1, 2) @ ga + np.swapaxes(Hxx, 1, 2) @ gb - kd
         if not tangent:
@@ -652,7 +653,8 @@ class ExactCable(Cable):
                             np.concatenate([np.swapaxes(Hab, -1, -2), Hbb], axis=-1)], axis=-2)
         B = self._Bop
         K = (np.swapaxes(B, -1, -2) @ (H @ B)).sum(axis=1).reshape(self.nel, 4, self.dim, 4, self.dim)
-        K -= k[:, :, None, :, None] * np.eye(self.dim)[None, None, :, None, :]
+        for i in range(self.dim):                             # minus k ⊗ I, in place
+            K[:, :, i, :, i] -= self._k
         return U, Q, K
 
     def _evaluate(self, X, tangent: bool):
