@@ -110,7 +110,9 @@ def test_four_simple_support_edges_solve_with_a_warning():
     warning naming them, and the centre deflection is Navier's (seed's main: 'singular',
     naming a load factor)."""
     m = build_model(plate_scenario(SSSS))
-    with pytest.warns(RedundantConstraintWarning, match=r"12 constraint row\(s\).*'constraints\[2\]' row 0.*corner"):
+    # edges y = 0 and y = 1 (r and r_x of 5 nodes) repeat the corner positions of x = 0, 1
+    with pytest.warns(RedundantConstraintWarning, match=r"12 constraint row\(s\) repeat.*"
+                      r"'constraints\[2\]' \(6 of its 30 rows\), 'constraints\[3\]' \(6 of its 30 rows\).*corner"):
         res = solve_static(m, n_steps=1)
     D = 2.0e11 * 0.01**3 / (12 * (1 - 0.3**2))
     w = center_deflection(m, res)

@@ -101,3 +101,13 @@ def describe_rows(rows, owners: list[RowOwner], limit: int = 6) -> str:
         parts.append(f"'{name}' row {i}")
     more = len(rows) - limit
     return ", ".join(parts) + (f" and {more} more" if more > 0 else "")
+
+
+def summarize_rows(rows, owners: list[RowOwner]) -> str:
+    """``"'support B' (6 of its 30 rows), ..."``: dependent rows grouped by constraint."""
+    counts: dict[str, int] = {}
+    sizes = {o.name: o.size for o in owners}
+    for r in rows:
+        name, _ = owner_of(int(r), owners)
+        counts[name] = counts.get(name, 0) + 1
+    return ", ".join(f"'{n}' ({c} of its {sizes.get(n, '?')} rows)" for n, c in counts.items())

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._threads import single_threaded_blas
-from ..constraints.dependency import dependent_rows, describe_rows, row_owners
+from ..constraints.dependency import dependent_rows, describe_rows, row_owners, summarize_rows
 from ..errors import AncflexWarning, ConvergenceError, InputError, SingularSystemError
 from ._linalg import Factorized, saddle_matrix
 from ._result import save_result
@@ -182,11 +182,12 @@ def _independent_constraint_rows(system, t, q, m):
     if dep is None or dep.size == 0:
         return np.arange(m), np.zeros(0, dtype=int)
     owners = row_owners(system.active_constraints())
-    msg = (f"static: {dep.size} constraint row(s) repeat others and are dropped (their "
-           f"reactions are reported as 0): {describe_rows(dep, owners)}. Typical cause: "
+    msg = (f"static: {dep.size} constraint row(s) repeat earlier ones and are dropped (their "
+           f"reactions are reported as 0): {summarize_rows(dep, owners)}. Typical cause: "
            "supports that meet at a node (plate corners) fix it twice")
     log.info(msg)                         # the warning says it (no second copy on stderr)
-    warnings.warn(msg, RedundantConstraintWarning, stacklevel=3)
+    # stacklevel: warn <- this <- solve_static <- BLAS-thread wrapper <- the caller
+    warnings.warn(msg, RedundantConstraintWarning, stacklevel=4)
     return np.setdiff1d(np.arange(m), dep), dep
 
 
