@@ -216,15 +216,33 @@ def equilibrate(A, sweeps: int = EQUILIBRATION_SWEEPS) -> np.ndarray:
     largest entry near 1 (Ruiz 2001); keeps a symmetric saddle matrix symmetric."""
     n = A.shape[0]
     s = np.ones(n)
-    absA = abs(sp.csr_array(A)) if sp.issparse(A) else np.abs(A)
+    if sp.issparse(A):
+        C = sp.csr_array(A)
+        C.sum_duplicates()
+        vals, cols = np.abs(C.data), C.indices
+        nonempty = np.flatnonzero(np.diff(C.indptr) > 0)
+        starts = C.indptr[nonempty]
+    else:
+        absA = np.abs(A)
     for _ in range(sweeps):
-        if sp.issparse(absA):
-            r = np.asarray((absA @ sp.diags_array(s)).max(axis=1).toarray()).ravel() * s
+        r = np.zeros(n)
+        if sp.issparse(A):
+            if vals.size:
+                r[nonempty] = np.maximum.reduceat(vals * s[cols], starts) * s[nonempty]
         else:
             r = (absA * s[None, :]).max(axis=1) * s
         r[~(r > 0)] = 1.0
         s /= np.sqrt(r)
     return s
+
+
+def _scaled(A, s):
+    """``diag(s) A diag(s)`` (dense, or CSC with the pattern of ``A``)."""
+    if not sp.issparse(A):
+        return s[:, None] * A * s[None, :]
+    A = sp.csc_array(A)
+    cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+    return sp.csc_array((A.data * s[A.indices] * s[cols], A.indices, A.indptr), shape=A.shape)
 
 
 def _newton(system, q, mu, lam, t, tol, max_iter, qscale, where, rows=None, first=False):
@@ -271,10 +289,8 @@ def _newton(system, q, mu, lam, t, tol, max_iter, qscale, where, rows=None, firs
         A = saddle_matrix(Kt, Cq)
         if scale is None:
             scale = equilibrate(A)
-        As = (sp.diags_array(scale) @ A @ sp.diags_array(scale)) if sp.issparse(A) else \
-            scale[:, None] * A * scale[None, :]
         try:
-            lu = Factorized(sp.csc_array(As) if sp.issparse(As) else As, "static tangent")
+            lu = Factorized(_scaled(A, scale), "static tangent")
         except SingularSystemError as exc:
             at = where if not (first and it == 0) else "static, at the initial state (before any load)"
             raise ConvergenceError(str(exc), where=at, q=q, residual=res, iterations=it) from exc
