@@ -57,6 +57,7 @@ from ..errors import DimensionError, InputError
 from ..materials import Material
 from ._hermite import gauss_legendre, hermite
 from .base import ElementFamily
+from .projected_curvature import STRAIGHT_TOL, beam_projected_bending
 from .cable import (
     DEFAULT_QUADRATURE,
     Section,
@@ -164,7 +165,8 @@ class Beam3D(ElementFamily):
     def __init__(self, X0, L, material: Material, section: Section, *,
                  quadrature: int = DEFAULT_QUADRATURE, formulation: str = "split",
                  poisson: str = "decoupled", shear_interpolation: str | None = None,
-                 section_strain: str = "nodal"):
+                 section_strain: str = "nodal", bending: str = "auto",
+                 straight_tol: float = STRAIGHT_TOL):
         self.material = _check_material(material)
         if not isinstance(section, Section):
             raise InputError(f"section must be an ancflex.elements.cable.Section, got "
@@ -180,7 +182,8 @@ class Beam3D(ElementFamily):
                                    ("poisson", poisson, ("decoupled", "coupled")),
                                    ("shear_interpolation", shear_interpolation,
                                     ("linear", "hermite")),
-                                   ("section_strain", section_strain, ("nodal", "interpolated"))):
+                                   ("section_strain", section_strain, ("nodal", "interpolated")),
+                                   ("bending", bending, ("auto", "constant", "invariant"))):
             if val not in allowed:
                 raise InputError(f"{name} must be one of {allowed}, got {val!r}")
         self.formulation, self.poisson = formulation, poisson
@@ -201,6 +204,11 @@ class Beam3D(ElementFamily):
                              "is absent for formulation='continuum' (or when G J > E (Iy + "
                              "Iz)); use shear_interpolation='hermite'")
         self._build_nonlinear()
+        self.bending = bending
+        self.straight_tol = float(straight_tol)
+        if not (np.isfinite(self.straight_tol) and self.straight_tol >= 0.0):
+            raise InputError(f"straight_tol must be a non-negative number, got {straight_tol!r}")
+        self._build_projected_bending()
         self._m = None
         self._k = None
 
@@ -321,6 +329,48 @@ class Beam3D(ElementFamily):
         self._ref = np.zeros(1)
         self._ref = self._strains(self.X0)[1]
 
+    def _bending_columns(self):
+        """``B`` of the columns ``(r0', d1, d2, r0'', d1', d2')`` at the axial Gauss points."""
+        xi, w = gauss_legendre(self.quadrature)
+        _, Hx, Hxx = hermite(xi, self.L)
+        N = np.stack([1 - xi, xi], axis=-1)
+        Nx = np.stack([-1.0 / self.L, 1.0 / self.L], axis=-1)
+        B = np.zeros((self.nel, xi.size, 6, 8))
+        B[:, :, 0, _HERM] = Hx
+        B[:, :, 1, _RY] = N
+        B[:, :, 2, _RZ] = N
+        B[:, :, 3, _HERM] = Hxx
+        B[:, :, 4, _RY] = Nx[:, None, :]
+        B[:, :, 5, _RZ] = Nx[:, None, :]
+        return B, self.L[:, None] * w[None, :]
+
+    def _build_projected_bending(self):
+        """Per-element choice of the bending energy (docs/beam3d.md, section 2b).
+
+        An element is *straight* when its reference frame does not turn along it:
+        ``L max(|r0''|, |d1'|, |d2'|) <= straight_tol`` at every Gauss point (reference
+        gradients of unit length).  Straight elements keep the seed's constant ``k``; the
+        others (``bending="auto"``), or all (``"invariant"``), get the same energy on the
+        current frame, in the nonlinear part."""
+        B, W = self._bending_columns()
+        Gd = B[:, :, 3:] @ self.X0[:, None]                       # (nel, ng, 3, 3)
+        turn = np.linalg.norm(Gd, axis=-1).max(axis=(1, 2)) * self.L
+        #: per element: True when the reference frame turns along it (curved or twisted)
+        self.curved = turn > self.straight_tol
+        if self.formulation == "continuum" or self.bending == "constant":
+            sel = np.zeros(self.nel, dtype=bool)
+        elif self.bending == "invariant":
+            sel = np.ones(self.nel, dtype=bool)
+        else:
+            sel = self.curved
+        #: elements whose bending is in the nonlinear part (zero rows in ``k``)
+        self.projected = sel
+        self._pidx = np.flatnonzero(sel)
+        self._proj = None
+        if self._pidx.size:
+            self._proj = beam_projected_bending(B[self._pidx], W[self._pidx],
+                                                (self.a, self.b, self.c), self.X0[self._pidx])
+
     def _strains(self, X):
         G = self._B @ X[:, None]                                      # (nel, np, nc, 3)
         C = G @ np.swapaxes(G, -1, -2)                                # (nel, np, nc, nc)
@@ -339,8 +389,12 @@ class Beam3D(ElementFamily):
         return self._strains(self._check_X(X))[1]
 
     def nonlinear_energy(self, X) -> np.ndarray:
-        _, Es = self._strains(self._check_X(X))
-        return 0.5 * np.einsum("ep,eps,eps->e", self._W, Es, Es @ self._D)
+        X = self._check_X(X)
+        _, Es = self._strains(X)
+        U = 0.5 * np.einsum("ep,eps,eps->e", self._W, Es, Es @ self._D)
+        if self._proj is not None:
+            U[self._pidx] += self._proj.energy(X[self._pidx])
+        return U
 
     def _stress_terms(self, X):
         G, Es = self._strains(X)
@@ -350,14 +404,19 @@ class Beam3D(ElementFamily):
         return G, Es, S, Pb
 
     def nonlinear_force(self, X) -> np.ndarray:
-        G, _, _, Pb = self._stress_terms(self._check_X(X))
+        X = self._check_X(X)
+        G, _, _, Pb = self._stress_terms(X)
         nel = self.nel
         T = (Pb @ G).reshape(nel, -1, 3)
         Bf = self._B.reshape(nel, -1, 8)
-        return 2.0 * np.swapaxes(Bf, 1, 2) @ T
+        Q = 2.0 * np.swapaxes(Bf, 1, 2) @ T
+        if self._proj is not None:
+            Q[self._pidx] += self._proj.force(X[self._pidx])
+        return Q
 
     def nonlinear_force_and_tangent(self, X) -> tuple[np.ndarray, np.ndarray]:
-        G, _, _, Pb = self._stress_terms(self._check_X(X))
+        X = self._check_X(X)
+        G, _, _, Pb = self._stress_terms(X)
         nel = self.nel
         B = self._B
         Bf = B.reshape(nel, -1, 8)
@@ -377,6 +436,10 @@ class Beam3D(ElementFamily):
         K = (np.swapaxes(grad.reshape(nel, -1, 24), 1, 2) @ DG.reshape(nel, -1, 24))
         K = K.reshape(nel, 8, 3, 8, 3)
         K += Kg[:, :, None, :, None] * np.eye(3)[:, None, :]
+        if self._proj is not None:
+            Qp, Kp = self._proj.force_and_tangent(X[self._pidx])
+            Q[self._pidx] += Qp
+            K[self._pidx] += Kp
         return Q, K
 
     # ---- constant matrices -----------------------------------------------------------
@@ -408,6 +471,7 @@ class Beam3D(ElementFamily):
             NxNx = np.array([[1.0, -1.0], [-1.0, 1.0]]) / self.L[:, None, None]
             k[:, np.ix_(_RY, _RY)[0], np.ix_(_RY, _RY)[1]] = self.b * NxNx
             k[:, np.ix_(_RZ, _RZ)[0], np.ix_(_RZ, _RZ)[1]] = self.c * NxNx
+            k[self._pidx] = 0.0        # their bending is in the nonlinear part
             self._k = k
         return self._k.copy()
 

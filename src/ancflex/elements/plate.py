@@ -206,8 +206,17 @@ class Plate(ElementFamily):
 
     @classmethod
     def from_block(cls, X0: np.ndarray, size: np.ndarray, material: Material, *, thickness: float,
-                   quadrature: int = DEFAULT_QUADRATURE) -> Plate:
-        """Build from a mesh block (used by :meth:`ancflex.model.Model.add_mesh`)."""
+                   quadrature: int = DEFAULT_QUADRATURE, **bending) -> Plate:
+        """Build from a mesh block (used by :meth:`ancflex.model.Model.add_mesh`).
+
+        A mesh with non-affine (curved) elements, or any ``bending=``/``straight_tol=``
+        option, gets a :class:`~ancflex.elements.plate_curvature.CurvedPlate`
+        (rotation-invariant bending on curved references)."""
+        from .plate_curvature import CurvedPlate, plate_is_affine
+        shapes_ok = (np.ndim(X0) == 3 and np.shape(X0)[1:] == (16, 3)
+                     and np.shape(size) == (np.shape(X0)[0], 2))   # else __init__ says why
+        if bending or (shapes_ok and not np.all(plate_is_affine(X0, size))):
+            return CurvedPlate(X0, size, material, thickness, quadrature=quadrature, **bending)
         return cls(X0, size, material, thickness, quadrature=quadrature)
 
     # -- helpers ---------------------------------------------------------------------------

@@ -53,3 +53,29 @@ def rectangular_plate(Lx: float, Ly: float, nx: int, ny: int, *, origin=(0.0, 0.
     return Mesh(dim=3, kinds=("r", "r_x", "r_y", "r_xy"), coords=coords,
                 blocks=[ElementBlock("plate", elements, ("r", "r_x", "r_y", "r_xy"), size)],
                 node_sets=sets)
+
+
+def cylindrical_panel(radius: float, angle: float, width: float, nx: int, ny: int) -> Mesh:
+    """A cylindrical panel of ``radius``, opening ``angle`` (degrees) and ``width``, meshed by
+    ``nx x ny`` bicubic elements (a curved plate reference, stress free).
+
+    The element parameter ``x`` is the arc length around the axis (``0 .. radius * angle``),
+    ``y`` the length along the axis (global y); the panel starts at the origin with tangent
+    +x and curves towards +z (axis through ``(0, y, radius)``):
+    ``r(x, y) = (R sin(x/R), y, R (1 - cos(x/R)))``, so ``r_x`` and ``r_y`` are unit and
+    orthogonal at the nodes and ``r_xy = 0``.  Node sets as :func:`rectangular_plate`.
+    """
+    R, W = float(radius), float(width)
+    if not (np.isfinite(R) and R > 0.0):
+        raise InputError(f"radius must be positive, got {radius!r}")
+    if not (np.isfinite(angle) and 0.0 < angle < 360.0):
+        raise InputError(f"angle must lie in (0, 360) degrees, got {angle!r}")
+    Lx = R * np.radians(angle)
+    mesh = rectangular_plate(Lx, W, nx, ny)
+    s, y = mesh.coords[:, 0, 0].copy(), mesh.coords[:, 0, 1].copy()
+    th = s / R
+    mesh.coords[:, 0] = np.column_stack([R * np.sin(th), y, R * (1.0 - np.cos(th))])
+    mesh.coords[:, 1] = np.column_stack([np.cos(th), np.zeros_like(th), np.sin(th)])
+    mesh.coords[:, 2] = [0.0, 1.0, 0.0]
+    mesh.coords[:, 3] = 0.0
+    return mesh
