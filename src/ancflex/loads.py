@@ -6,12 +6,17 @@ static analysis ``t`` runs over the load steps from 0 to 1.
 """
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
 
 from .errors import InputError
+
+
+class LoadWarning(UserWarning):
+    """A load that does not do the work its input suggests (e.g. part of a moment lost)."""
 
 
 def _amplitude(amplitude: Callable[[float], float] | float | None) -> Callable[[float], float]:
@@ -146,3 +151,104 @@ class PressureLoad(Load):
 
     def potential(self, q, q0):
         return 0.0
+
+
+# ------------------------------------------------------------------ moments through gradients
+def effective_moments(model) -> dict[int, tuple[np.ndarray, list]]:
+    """Per node loaded by :class:`GradientMoment` s (3D): ``(M_eff, [(kind, ĝ, M_i), ...])``.
+
+    A rigid rotation ``dtheta`` of the node's gradients does the work
+    ``sum_i Q_i · (dtheta × g_i) = dtheta · M_eff`` with
+    ``M_eff = sum_i (I - ĝ_i ĝ_i^T) M_i`` (reference gradients): the component of each ``M_i``
+    along its own gradient does no work (turning ``g`` about itself does not change it).
+    """
+    d = model.dim
+    if d != 3:
+        return {}
+    owner = {}
+    for n, kinds in enumerate(model.node_kinds):
+        for k in kinds:
+            owner[model.scalar_index(n, k)] = (n, k)
+    qref = model.reference_coordinates()
+    out: dict[int, tuple[np.ndarray, list]] = {}
+    for ld in model.loads:
+        if not isinstance(ld, GradientMoment) or ld.dofs.size != 3:
+            continue
+        n, kind = owner.get(int(ld.dofs[0]) // d, (None, None))
+        if n is None:
+            continue
+        g = qref[ld.dofs]
+        gn = np.linalg.norm(g)
+        gh = g / gn if gn > 0 else g
+        meff, parts = out.get(n, (np.zeros(3), []))
+        out[n] = (meff + ld.moment - (ld.moment @ gh) * gh, parts + [(kind, gh, ld.moment)])
+    return out
+
+
+def check_gradient_moments(model, rtol: float = 1e-6) -> None:
+    """Reject a nodal moment that does no work at all, warn when part of it is lost.
+
+    Called by :meth:`ancflex.model.Model.finalize`.  The moments at a node do the work of
+    ``M_eff`` (:func:`effective_moments`).  The component of a moment along the gradient it is
+    applied through is lost unless the other gradients of the node carry that direction:
+    when ``M_eff`` has no component along such a lost direction, a :class:`LoadWarning` says
+    so, and when ``M_eff = 0`` altogether (a torque about a beam's axis through ``r_x`` alone)
+    it is an :class:`InputError`.  The section-moment splits (``M/2`` on each of
+    ``r_x, r_y, r_z``, or :meth:`~ancflex.model.Model.add_section_moment`) have
+    ``M_eff = M``.
+    """
+    for n, (meff, parts) in effective_moments(model).items():
+        lost = [(k, gh, M) for k, gh, M in parts
+                if abs(M @ gh) > rtol * np.linalg.norm(M)
+                and abs(meff @ gh) <= rtol * abs(M @ gh)]
+        if not lost:
+            continue
+        via = ", ".join(k for k, _, _ in parts)
+        gone = ", ".join(f"{(M @ gh) * gh} through {k}" for k, gh, M in lost)
+        hint = ("a rotation about a gradient does not change it, so a moment component along "
+                "the gradient it is applied through does no work (a torque about a beam's axis "
+                "through r_x alone twists nothing); apply the moment through the section "
+                "gradients too (24-DOF beam: Model.add_section_moment, or M/2 on each of r_x, "
+                "r_y, r_z; docs/beam3d.md)")
+        total = sum(M for _, _, M in parts)
+        if np.linalg.norm(meff) <= rtol * np.linalg.norm(total):
+            raise InputError(f"the moment {total.tolist()} at node {n} (through {via}) does no "
+                             f"work: {hint}")
+        warnings.warn(f"part of the moment at node {n} (through {via}) does no work: {gone}; "
+                      f"the node is loaded by {np.round(meff, 12).tolist()} only: {hint}",
+                      LoadWarning, stacklevel=3)
+
+
+def section_moment_split(family, element: int, node: int, moment) -> dict[str, np.ndarray]:
+    """Moments on ``r_x, r_y, r_z`` of a 24-DOF beam node that carry ``moment`` without
+    distorting the section (docs/beam3d.md, "Moments on a beam node").
+
+    Each component of ``moment`` in the node's reference frame ``(t, n1, n2)`` is shared by
+    the two gradients that turn about it, in proportion to their share of that stiffness:
+    torque ``M_t`` on ``r_y : r_z`` as ``b' : c'``, ``M_1`` (about ``n1``) on ``r_x : r_z`` as
+    ``a' : c'``, ``M_2`` on ``r_x : r_y`` as ``a' : b'``, with the weights ``a, b, c`` of the
+    constant part plus half of an excess term on each of its two gradients.  For a rigid
+    section the split does the work ``M · dtheta`` (as the equal split does); unlike the equal
+    split it loads no gradient that the element does not stiffen (``b = 0`` for a narrow
+    rectangle: the equal split would twist ``r_y`` against the section shear alone, an error
+    growing as ``1 / L_e`` under refinement).
+    """
+    X0 = family.X0[element, 4 * node:4 * node + 4]
+    t = X0[1] / np.linalg.norm(X0[1])
+    n1 = X0[2] - (X0[2] @ t) * t
+    n1 /= np.linalg.norm(n1)
+    n2 = np.cross(t, n1)
+    M = np.asarray(moment, dtype=float)
+    mt, m1, m2 = M @ t, M @ n1, M @ n2
+    e1, e2, e3 = family.excess
+    a, b, c = family.a, family.b, family.c
+
+    def share(p, q):
+        s = p + q
+        return (0.5, 0.5) if s <= 0.0 else (p / s, q / s)
+    ty, tz = share(b + 0.5 * e3, c + 0.5 * e3)
+    ax1, z1 = share(a + 0.5 * e1, c + 0.5 * e1)
+    ax2, y2 = share(a + 0.5 * e2, b + 0.5 * e2)
+    return {"r_x": ax1 * m1 * n1 + ax2 * m2 * n2,
+            "r_y": ty * mt * t + y2 * m2 * n2,
+            "r_z": tz * mt * t + z1 * m1 * n1}

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from .constraints.base import Constraint, CoordinateConstraint
 from .elements.base import ElementFamily
 from .errors import DimensionError, InputError
-from .loads import GradientMoment, Load, PressureLoad
+from .loads import GradientMoment, Load, PressureLoad, check_gradient_moments, section_moment_split
 from .materials import Material
 from .mesh.base import Mesh
 
@@ -309,6 +309,24 @@ class Model:
         return self.add_load(GradientMoment(self.dofs([node], (kind,)), moment, amplitude,
                                             name=f"moment@{node}"))
 
+    def add_section_moment(self, node: int, moment, amplitude=None) -> list[Load]:
+        """A moment on a 24-DOF beam node, shared by ``r_x, r_y, r_z`` in proportion to the
+        element's stiffness shares (:func:`ancflex.loads.section_moment_split`), so that it
+        does the work ``M · dtheta`` and distorts no section.  Returns the gradient loads."""
+        from .elements.beam3d import Beam3D
+        kinds = self.node_kinds[int(node)] if 0 <= int(node) < len(self.node_kinds) else ()
+        for g in self.groups:
+            if not isinstance(g.family, Beam3D) or "r_y" not in kinds:
+                continue
+            hit = np.argwhere(g.scalar_conn == self.scalar_index(int(node), "r_y"))
+            if hit.size:
+                e, a = int(hit[0, 0]), int(hit[0, 1])
+                split = section_moment_split(g.family, e, 0 if a < 4 else 1, moment)
+                return [self.add_nodal_moment(int(node), m, kind=k, amplitude=amplitude)
+                        for k, m in split.items() if np.any(m != 0.0)]
+        raise InputError(f"add_section_moment needs a node of a 24-DOF beam (beam3d), node "
+                         f"{node} is not one; use add_nodal_moment(node, moment, kind)")
+
     def add_pressure(self, body: str, p: float, amplitude=None) -> Load:
         """Follower pressure ``p`` [Pa] on every plate element of ``body``."""
         if body not in self.bodies:
@@ -372,6 +390,7 @@ class Model:
             raise InputError("the model has no nodes; add a mesh first")
         ns, d = self.nscalar, self.dim
         self.q_ref = self.reference_coordinates()
+        check_gradient_moments(self)      # a moment along its own gradient does no work
         rows, cols, mdat, kdat = [], [], [], []
         mvec = np.zeros(ns)
         for g in self.groups:

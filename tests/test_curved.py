@@ -1,0 +1,285 @@
+"""Curved references (issue 11, part 1): rotation-invariant bending of curved 24-DOF beams and
+curved plates; the Bathe-Bolourchi 45-degree bend against Castigliano and Simo & Vu-Quoc."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from ancflex import Material, Model, solve_static
+from ancflex.elements.beam3d import Beam3D
+from ancflex.elements.cable import Section
+from ancflex.elements.plate import Plate
+from ancflex.elements.plate_curvature import CurvedPlate
+from ancflex.errors import InputError
+from ancflex.loads import LoadWarning
+from ancflex.mesh import bathe_bolourchi_arc, cylindrical_panel, rectangular_plate, straight_line
+
+from .conftest import random_rotation
+
+BB_MAT = Material(E=1.0e7, rho=1.0, nu=0.0)
+BB_SEC = Section.rectangle(1.0, 1.0)
+STEEL = Material(E=2.1e11, rho=7.8e3, nu=0.3)
+PLATE_MAT = Material(E=1.0e9, rho=1000.0, nu=0.3)
+
+
+def beam_from_mesh(mesh, mat, sec, **kw):
+    blk = mesh.blocks[0]
+    X0 = mesh.coords[np.asarray(blk.nodes)].reshape(len(blk.nodes), 8, 3)
+    return Beam3D(X0, blk.size, mat, sec, **kw)
+
+
+def rigid(X, R, c, position_slots):
+    Y = X @ R.T
+    Y[:, position_slots] += c
+    return Y
+
+
+# --------------------------------------------------------------------------- beam: invariance
+def test_rigidly_rotated_arc_stores_no_elastic_energy(rng):
+    """The unloaded 45-degree arc turned rigidly: the seed's constant bending matrix stores
+    energy (it is invariant only to first order on a curved reference); the projected
+    bending energy is zero to round-off, and so is the elastic force."""
+    inv = beam_from_mesh(bathe_bolourchi_arc(16), BB_MAT, BB_SEC)
+    seed = beam_from_mesh(bathe_bolourchi_arc(16), BB_MAT, BB_SEC, bending="constant")
+    assert inv.curved.all() and inv.projected.all() and not seed.projected.any()
+    assert np.abs(inv.scalar_stiffness()).max() == 0.0        # no constant bending left
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
+    rotations = [np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), random_rotation(rng)]
+    # energy scale: the arc bent by its own curvature change of 10 %
+    X1 = inv.X0.copy()
+    X1[:, [2, 6]] += 0.01 * rng.standard_normal((inv.nel, 2, 3))
+    scale = (inv.nonlinear_energy(X1)).sum()
+    for R in rotations:
+        X = rigid(inv.X0, R, rng.standard_normal(3), [0, 4])
+        U_seed = (seed.constant_energy(X) + seed.nonlinear_energy(X)).sum()
+        U_inv = (inv.constant_energy(X) + inv.nonlinear_energy(X)).sum()
+        print(f"\nrigid rotation of the arc: seed bending stores {U_seed:.1f}, invariant {U_inv:.1e}")
+        assert U_seed > 1.0
+        assert abs(U_inv) < 1e-13 * U_seed
+        Q, K = inv.nonlinear_force_and_tangent(X)
+        assert np.abs(Q).max() < 1e-9 * BB_MAT.E * BB_SEC.Iy / 100.0**2
+        assert np.allclose(Q, inv.nonlinear_force(X), rtol=0, atol=1e-12 * np.abs(K).max())
+    assert scale > 0
+
+
+def test_straight_beams_keep_the_constant_matrix():
+    """Straight elements keep the seed's ``k`` exactly (per-element decision), and the
+    projected energy's Hessian at a straight reference *is* ``k ⊗ I_3``."""
+    kw = dict(y_axis=[0.3, 1.0, -0.2])
+    auto = Beam3D.straight([0, 0, 0], [1.0, 2.0, 3.0], 4, STEEL, Section.rectangle(0.01, 0.02), **kw)
+    const = Beam3D.straight([0, 0, 0], [1.0, 2.0, 3.0], 4, STEEL, Section.rectangle(0.01, 0.02),
+                            bending="constant", **kw)
+    inv = Beam3D.straight([0, 0, 0], [1.0, 2.0, 3.0], 4, STEEL, Section.rectangle(0.01, 0.02),
+                          bending="invariant", **kw)
+    assert not auto.curved.any() and not auto.projected.any()
+    assert np.array_equal(auto.scalar_stiffness(), const.scalar_stiffness())
+    X = auto.X0 + 1e-3 * np.random.default_rng(3).standard_normal(auto.X0.shape)
+    assert np.array_equal(auto.nonlinear_force(X), const.nonlinear_force(X))
+    _, Kp = inv._proj.force_and_tangent(inv.X0)
+    kk = np.einsum("eab,ij->eaibj", const.scalar_stiffness(), np.eye(3))
+    assert np.abs(Kp - kk).max() < 1e-12 * np.abs(kk).max()
+
+
+@pytest.mark.parametrize("sec", [Section.rectangle(0.01, 0.01), Section.rectangle(0.0006, 0.02)],
+                         ids=["square", "strip-excess"])
+def test_curved_beam_force_and_tangent_match_finite_differences(sec):
+    rng = np.random.default_rng(21)
+    b0 = Beam3D.straight([0, 0, 0], [1.0, 0.2, 0.1], 2, STEEL, sec)
+    X0 = b0.X0 + 0.1 * rng.standard_normal(b0.X0.shape)        # curved, non-orthonormal
+    b = Beam3D(X0, b0.L, STEEL, sec)
+    assert b.projected.all()
+    X = X0 + 0.05 * rng.standard_normal(X0.shape)
+    Q, K = b.nonlinear_force_and_tangent(X)
+    h = 1e-7
+    for a in range(8):
+        for i in range(3):
+            Xp, Xm = X.copy(), X.copy()
+            Xp[:, a, i] += h
+            Xm[:, a, i] -= h
+            q_fd = (b.nonlinear_energy(Xp) - b.nonlinear_energy(Xm)) / (2 * h)
+            k_fd = (b.nonlinear_force(Xp) - b.nonlinear_force(Xm)) / (2 * h)
+            assert np.abs(Q[:, a, i] - q_fd).max() <= 1e-6 * np.abs(Q).max()
+            assert np.abs(K[:, :, :, a, i] - k_fd).max() <= 1e-6 * np.abs(K).max()
+    Kf = K.reshape(b.nel, 24, 24)
+    assert np.allclose(Kf, np.swapaxes(Kf, 1, 2), rtol=0, atol=1e-12 * np.abs(Kf).max())
+
+
+def test_straightening_an_arc_costs_its_bending_energy():
+    """The 45-degree arc (curvature 1/R, in its plane: E Iz) pulled straight with its sections
+    kept normal: elastic energy ``E Iz L / (2 R^2)`` (axial strain-free parameterisation)."""
+    R, nel = 100.0, 16
+    b = beam_from_mesh(bathe_bolourchi_arc(nel), BB_MAT, BB_SEC)
+    L = b.L
+    s = np.concatenate([[0.0], np.cumsum(L)])
+    X = np.zeros_like(b.X0)
+    for n in range(2):
+        X[:, 4 * n] = np.column_stack([s[n:n + nel], np.zeros(nel), np.zeros(nel)])
+        X[:, 4 * n + 1], X[:, 4 * n + 2], X[:, 4 * n + 3] = [1, 0, 0], [0, 1, 0], [0, 0, 1]
+    U = (b.constant_energy(X) + b.nonlinear_energy(X)).sum()
+    exact = BB_MAT.E * BB_SEC.Iz * L.sum() / (2 * R**2)
+    assert U == pytest.approx(exact, rel=1e-3)
+
+
+# ---------------------------------------------------------------- beam: Bathe-Bolourchi bend
+def bb_model(nel, **kw):
+    m = Model(3)
+    body = m.add_mesh(bathe_bolourchi_arc(nel), material=BB_MAT, section=BB_SEC, **kw)
+    m.fix(body.node_set("start"), ("r", "r_x", "r_y", "r_z"))
+    return m, int(body.node_set("end")[0])
+
+
+def castigliano_compliance(R=100.0, EI=BB_MAT.E * BB_SEC.Iy, GJ=BB_MAT.G * BB_SEC.J):
+    """Out-of-plane tip compliance of a quarter... 45-degree arc: bending ``P R sin(phi)``,
+    torsion ``P R (1 - cos(phi))`` (phi from the tip), shear and axial neglected."""
+    th = math.pi / 4
+    ib = th / 2 - math.sin(2 * th) / 4
+    it = th - 2 * math.sin(th) + th / 2 + math.sin(2 * th) / 4
+    return R**3 * (ib / EI + it / GJ)
+
+
+def test_bathe_bolourchi_linear_compliance_matches_castigliano():
+    """Seed's constant bending: 4 % too stiff (the rigid rotation of the sections is
+    penalised); invariant bending: Castigliano's value (shear adds ~1e-4 here)."""
+    exact = castigliano_compliance()
+    out = {}
+    for bending in ("constant", "auto"):
+        m, tip = bb_model(16, bending=bending)
+        P = 1e-3
+        m.add_nodal_force(tip, [0.0, 0.0, P])
+        res = solve_static(m, n_steps=1)
+        out[bending] = m.node_positions(res.q_final, [tip])[0][2] / P
+    print(f"\ntip compliance: seed {out['constant']:.4f}, invariant {out['auto']:.4f}, "
+          f"Castigliano {exact:.4f}")
+    assert out["constant"] < 0.97 * exact
+    assert out["auto"] == pytest.approx(exact, rel=1e-3)
+
+
+#: Simo & Vu-Quoc (1986), tip (x along the initial tangent, y to the centre, z along the load)
+SIMO_VU_QUOC = {300: (58.84, 22.33, 40.08), 450: (52.32, 18.62, 48.39), 600: (47.23, 15.79, 53.37)}
+
+
+def test_bathe_bolourchi_bend_large_deflection():
+    """16 elements, tip force to 600 along z.  x and z within 1 % of Simo & Vu-Quoc at
+    P = 300, 450, 600; y within 1.6 %: our converged solution (16, 32, 64, 128 elements
+    agree to 0.3 %) lies 1.0-1.5 % below their 8-element value in y (docs/beam3d.md,
+    section 2b, lists other published solutions)."""
+    m, tip = bb_model(16)
+    m.add_nodal_force(tip, [0.0, 0.0, 600.0])
+    res = solve_static(m, n_steps=8)
+    seen = set()
+    for lf, q in zip(res.load_factor, res.q):
+        P = int(round(600 * lf))
+        if P in SIMO_VU_QUOC:
+            seen.add(P)
+            x = m.node_positions(q, [tip])[0]
+            rel = x / np.array(SIMO_VU_QUOC[P]) - 1
+            print(f"\nP = {P}: tip ({x[0]:.2f}, {x[1]:.2f}, {x[2]:.2f}), rel. error "
+                  + " ".join(f"{e:+.2%}" for e in rel))
+            assert abs(rel[0]) < 0.01 and abs(rel[2]) < 0.011 and abs(rel[1]) < 0.016
+    assert seen == set(SIMO_VU_QUOC)
+
+
+# ----------------------------------------------------------------------------- curved plates
+def panel_model(nx=4, ny=2, **kw):
+    m = Model(3)
+    m.add_mesh(cylindrical_panel(1.0, 60.0, 0.5, nx, ny), material=PLATE_MAT, thickness=0.01, **kw)
+    return m
+
+
+def rigidly_moved(m, R, c):
+    Q = m.reference_coordinates().reshape(m.nscalar, 3) @ R.T
+    for n in range(len(m.node_kinds)):
+        Q[m.scalar_index(n, "r")] += c
+    return Q.ravel()
+
+
+def test_cylindrical_panel_is_rotation_invariant(rng):
+    inv, seed = panel_model(), panel_model(bending="constant")
+    fam = inv.groups[0].family
+    assert isinstance(fam, CurvedPlate) and fam.curved.all() and fam.projected.all()
+    q0 = inv.reference_coordinates()
+    fscale = np.abs(inv.internal_force(q0 + 1e-3 * rng.standard_normal(q0.size))).max()
+    for _ in range(2):
+        q = rigidly_moved(inv, random_rotation(rng), rng.standard_normal(3))
+        v = np.zeros_like(q)
+        U_seed, U_inv = seed.energies(q, v)["elastic"], inv.energies(q, v)["elastic"]
+        assert U_seed > 1e-3 and abs(U_inv) < 1e-12 * U_seed
+        assert np.abs(inv.internal_force(q)).max() < 1e-10 * fscale
+        f, K = inv.internal_force_and_tangent(q)
+        assert np.abs(f).max() < 1e-10 * fscale
+
+
+def test_curved_plate_tangent_matches_finite_differences(rng):
+    m = panel_model(2, 1)
+    q0 = m.reference_coordinates()
+    q = q0 + 0.02 * rng.standard_normal(q0.size)
+    for dense in (True, False):
+        f, K = m.internal_force_and_tangent(q, dense=dense)
+        K = K.toarray() if hasattr(K, "toarray") else np.asarray(K)
+        assert np.allclose(f, m.internal_force(q), rtol=0, atol=1e-12 * np.abs(f).max())
+        h = 1e-6
+        for j in rng.choice(q.size, 12, replace=False):
+            d = np.zeros(q.size)
+            d[j] = h
+            fd = (m.internal_force(q + d) - m.internal_force(q - d)) / (2 * h)
+            assert np.abs(fd - K[:, j]).max() < 1e-6 * np.abs(K).max()
+        assert np.allclose(K, K.T, rtol=0, atol=1e-10 * np.abs(K).max())
+
+
+def test_flat_plates_keep_the_constant_matrix_and_flattening_a_panel_costs_its_bending():
+    m = Model(3)
+    m.add_mesh(rectangular_plate(1.0, 0.6, 2, 2), material=PLATE_MAT, thickness=0.01)
+    fam = m.groups[0].family
+    assert type(fam) is Plate                       # flat meshes: the seed's element
+    inv = CurvedPlate(fam.X0, fam.size, PLATE_MAT, 0.01, bending="invariant")
+    _, Kp = inv._proj.force_and_tangent(fam.X0)
+    kk = np.einsum("eab,ij->eaibj", fam.scalar_stiffness(), np.eye(3))
+    assert np.abs(Kp - kk).max() < 1e-12 * np.abs(kk).max()
+    # a 30-degree panel of radius 1 pressed flat (arc length kept): D / (2 R^2) x area
+    R, ang, W = 1.0, 30.0, 0.3
+    for nx in (2, 4):
+        m = Model(3)
+        m.add_mesh(cylindrical_panel(R, ang, W, nx, 1), material=PLATE_MAT, thickness=0.01)
+        flat = rectangular_plate(R * math.radians(ang), W, nx, 1).coords.ravel()
+        U = m.energies(flat, np.zeros_like(flat))["elastic"]
+        D = m.groups[0].family.D
+        assert U == pytest.approx(0.5 * D / R**2 * R * math.radians(ang) * W, rel=1e-4)
+
+
+# ------------------------------------------------------------------- moments through gradients
+def test_moment_along_its_gradient_is_rejected_or_warned():
+    sec = Section.rectangle(0.01, 0.01)
+    m = Model(3)
+    m.add_mesh(straight_line([0, 0, 0], [1, 0, 0], 2, family="beam3d"), material=STEEL, section=sec)
+    m.add_nodal_moment(2, [1.0, 0.0, 0.0], kind="r_x")          # a torque through r_x alone
+    with pytest.raises(InputError, match="does no work"):
+        m.finalize()
+    m = Model(3)
+    m.add_mesh(straight_line([0, 0, 0], [1, 0, 0], 2, family="beam3d"), material=STEEL, section=sec)
+    m.add_nodal_moment(2, [1.0, 1.0, 0.0], kind="r_x")          # the torque part is lost
+    with pytest.warns(LoadWarning, match="does no work"):
+        m.finalize()
+    m = Model(3)
+    m.add_mesh(straight_line([0, 0, 0], [1, 0, 0], 2, family="beam3d"), material=STEEL, section=sec)
+    loads = m.add_section_moment(2, [1.0, 2.0, 3.0])
+    for kind in ("r_x", "r_y", "r_z"):                           # the equal split is fine too
+        m.add_nodal_moment(2, [0.5, 0.0, 0.0], kind=kind)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m.finalize()
+    # the split does the work M . dtheta for any small rotation of the reference triad
+    q0 = m.reference_coordinates()
+    dth = np.array([0.3, -0.2, 0.5]) * 1e-7
+    g = q0.reshape(m.nscalar, 3)
+    work = 0.0
+    for ld in loads:
+        gi = g[ld.dofs // 3][0]
+        work += ld.force(0.0, q0)[ld.dofs] @ np.cross(dth, gi)
+    assert work == pytest.approx(np.array([1.0, 2.0, 3.0]) @ dth, rel=1e-12)
+    with pytest.raises(InputError, match="24-DOF beam"):
+        pm = Model(3)
+        pm.add_mesh(rectangular_plate(1.0, 1.0, 1, 1), material=PLATE_MAT, thickness=0.01)
+        pm.add_section_moment(0, [1.0, 0.0, 0.0])
