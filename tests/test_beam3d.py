@@ -334,3 +334,92 @@ def test_section_validation():
         Section(A=-1, Iy=1, Iz=1, J=1)
     with pytest.raises(DimensionError):
         Beam3D.straight([0, 0], [1, 0], 2, MAT, SECTIONS["square"])
+
+
+# ------------------------------------------------------------------ model level (issue 11, part 3)
+def _cantilever_model(nel, section, mat, clamp_axial=True):
+    from ancflex import Model
+    from ancflex.mesh import straight_line
+    m = Model(3)
+    body = m.add_mesh(straight_line([0, 0, 0], [1.0, 0, 0], nel, family="beam3d"), material=mat,
+                      section=section)
+    root = body.node_set("start")
+    if clamp_axial:
+        m.fix(root, ("r", "r_x", "r_y", "r_z"))
+    else:
+        m.fix(root, ("r", "r_y", "r_z"))
+        m.fix(root, ("r_x",), [1, 2])
+    return m, int(body.node_set("end")[0])
+
+
+def _tip_twist(m, q, tip, kind):
+    g = q.reshape(m.nscalar, 3)[m.scalar_index(tip, kind)]
+    return np.arctan2(g[2], g[1]) if kind == "r_y" else np.arctan2(-g[1], g[2])
+
+
+def test_torsion_of_a_narrow_rectangle_converges_under_refinement():
+    """2:1 rectangle (``E Iy > E Iz + G J``: weight ``b = 0``, so ``r_y`` has no torsional
+    stiffness of its own).  A torque applied as ``T/2`` on each gradient twists ``r_y`` at the
+    loaded node against the section shear alone, over the node's share ``L_e/2`` of one
+    element: a local section distortion whose compliance grows as ``1/L_e`` (the ratio grows
+    linearly with the element count).  ``Model.add_section_moment`` shares the torque in
+    proportion to the stiffness of each gradient (``b : c``): exact at every refinement."""
+    from ancflex import solve_static
+    mat = Material(E=1.0e7, rho=1000.0, nu=0.3)
+    sec = Section.rectangle(0.01, 0.02)
+    GJ = mat.G * sec.J
+    T = 1e-3 * 2 * np.pi * GJ
+    split, equal = [], []
+    for nel in (1, 16, 64, 256):
+        for kind_of_load, out in (("split", split), ("equal", equal)):
+            m, tip = _cantilever_model(nel, sec, mat)
+            if kind_of_load == "split":
+                m.add_section_moment(tip, [T, 0.0, 0.0])
+            else:
+                for kind in ("r_x", "r_y", "r_z"):
+                    m.add_nodal_moment(tip, [0.5 * T, 0.0, 0.0], kind=kind)
+            q = solve_static(m, n_steps=1).q_final
+            out.append(_tip_twist(m, q, tip, "r_y") / (T / GJ))
+    print("\nphi / (T L / GJ), 1, 16, 64, 256 elements: section split",
+          " ".join(f"{r:.6f}" for r in split), "| equal split", " ".join(f"{r:.6f}" for r in equal))
+    assert all(abs(r - 1) < 2e-5 for r in split)
+    growth = np.array(equal) - 1
+    assert growth[-1] > 5e-3 and growth[-1] / growth[-2] == pytest.approx(4.0, rel=0.05)
+
+
+def test_bending_modes_and_roll_up_converge_at_rate_two():
+    """The remaining bending error is the element's: the linearly interpolated directors
+    (and the linear shear gradient) make the 24-DOF beam a rate-2 element, whatever the
+    plane (the cubic Hermite cable is rate 4).  Cauchy ratios of the 4th bending mode in both
+    planes and of the roll-up gap are about 4 (rate 2); docs/beam3d.md lists 8 ... 64."""
+    from ancflex import modal_analysis, solve_static
+    BETA4 = 10.99554
+    sec = Section.rectangle(0.01, 0.012)
+    w4 = {"y": [], "z": []}
+    for nel in (8, 16, 32):
+        m, _ = _cantilever_model(nel, sec, MAT, clamp_axial=False)
+        res = modal_analysis(m, 24)
+        for plane, I in (("y", sec.Iz), ("z", sec.Iy)):
+            ref = BETA4**2 * np.sqrt(MAT.E * I / (MAT.rho * sec.A))
+            ws = []
+            for w, phi in zip(res.omega, res.modes.T):
+                R = phi.reshape(m.nscalar, 3)[[m.scalar_index(n, "r") for n in range(nel + 1)]]
+                amp = np.sum(R**2, axis=0)
+                if np.argmax(amp) == (1 if plane == "y" else 2) and amp.sum() > 1e-8 * np.sum(phi**2):
+                    ws.append(w)
+            w4[plane].append(ws[3] / ref - 1)
+    for plane, e in w4.items():
+        ratio = (e[0] - e[1]) / (e[1] - e[2])
+        print(f"\n4th mode, displacement along {plane}: error 8/16/32 elements",
+              " ".join(f"{x:+.2e}" for x in e), f"Cauchy ratio {ratio:.2f}")
+        assert ratio > 3.0 and abs(e[2]) < 6e-3
+    soft = Material(E=1.0e7, rho=1000.0, nu=0.3)
+    sq = Section.rectangle(0.01, 0.01)
+    gaps = []
+    for nel in (8, 16, 32):
+        m, tip = _cantilever_model(nel, sq, soft)
+        m.add_section_moment(tip, [0.0, 0.0, 2 * np.pi * soft.E * sq.Iz])
+        q = solve_static(m, n_steps=20).q_final
+        gaps.append(float(np.linalg.norm(m.node_positions(q, [tip])[0])))
+    print("roll-up |tip - root| / L, 8/16/32 elements:", " ".join(f"{g:.2e}" for g in gaps))
+    assert gaps[0] / gaps[1] > 3.4 and gaps[1] / gaps[2] > 3.4

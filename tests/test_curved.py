@@ -2,6 +2,7 @@
 curved plates; the Bathe-Bolourchi 45-degree bend against Castigliano and Simo & Vu-Quoc."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -161,12 +162,44 @@ def test_bathe_bolourchi_linear_compliance_matches_castigliano():
 SIMO_VU_QUOC = {300: (58.84, 22.33, 40.08), 450: (52.32, 18.62, 48.39), 600: (47.23, 15.79, 53.37)}
 
 
-def test_bathe_bolourchi_bend_large_deflection():
-    """16 elements, tip force to 600 along z.  x and z within 1 % of Simo & Vu-Quoc at
-    P = 300, 450, 600; y within 1.6 %: our converged solution (16, 32, 64, 128 elements
-    agree to 0.3 %) lies 1.0-1.5 % below their 8-element value in y (docs/beam3d.md,
-    section 2b, lists other published solutions)."""
-    m, tip = bb_model(16)
+def kirchhoff_rod_tip(P, R=100.0, EI=BB_MAT.E * BB_SEC.Iy, GJ=BB_MAT.G * BB_SEC.J):
+    """Tip of the inextensible, unshearable (Kirchhoff) rod on the 45-degree arc under the
+    dead tip force ``P e_z``: ``r' = Λ e1``, ``Λ' = Λ [K]x``, ``K = K0 + C^-1 Λ^T m``,
+    ``m(s) = (r(L) - r(s)) x P e_z`` (the force is the same at every section), ``K0 = e3/R``,
+    ``C = diag(GJ, EI, EI)``; shooting on the tip position."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve
+    L = R * math.pi / 4
+    C, K0, n = np.array([GJ, EI, EI]), np.array([0.0, 0.0, 1.0 / R]), np.array([0.0, 0.0, P])
+
+    def skew(v):
+        return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+    def shoot(rL):
+        def f(s, y):
+            Lam = y[3:].reshape(3, 3)
+            K = K0 + (Lam.T @ np.cross(rL - y[:3], n)) / C
+            return np.concatenate([Lam[:, 0], (Lam @ skew(K)).ravel()])
+        sol = solve_ivp(f, (0.0, L), np.r_[np.zeros(3), np.eye(3).ravel()], method="DOP853",
+                        rtol=1e-10, atol=1e-10)
+        return sol.y[:3, -1] - rL
+    return fsolve(shoot, [R * math.sin(math.pi / 4), R * (1 - math.cos(math.pi / 4)), 0.0],
+                  xtol=1e-11)
+
+
+@pytest.mark.parametrize("torsion", ["polar", "saint-venant"])
+def test_bathe_bolourchi_bend_large_deflection(torsion):
+    """16 elements, tip force up to 600 along z.  ``polar``: the benchmark's customary data
+    ``GJ = EI`` (``J = Iy + Iz = 1/6``, as in Simo & Vu-Quoc's table and BeamDyn's input):
+    within 1 % of Simo & Vu-Quoc's 8-element tip at P = 300, 450 and 600.  Both torsion
+    constants: within 0.15 % of the Kirchhoff rod equations solved here (axial and shear
+    strains are ~1e-4 and neglected there).  With Saint-Venant's ``J = 0.1406`` (what
+    ``Section.rectangle`` computes) the exact rod tip is 1.5 % lower in y than that table."""
+    sec = BB_SEC if torsion == "saint-venant" else dataclasses.replace(BB_SEC, J=2 * BB_SEC.Iy)
+    m = Model(3)
+    body = m.add_mesh(bathe_bolourchi_arc(16), material=BB_MAT, section=sec)
+    m.fix(body.node_set("start"), ("r", "r_x", "r_y", "r_z"))
+    tip = int(body.node_set("end")[0])
     m.add_nodal_force(tip, [0.0, 0.0, 600.0])
     res = solve_static(m, n_steps=8)
     seen = set()
@@ -175,10 +208,17 @@ def test_bathe_bolourchi_bend_large_deflection():
         if P in SIMO_VU_QUOC:
             seen.add(P)
             x = m.node_positions(q, [tip])[0]
-            rel = x / np.array(SIMO_VU_QUOC[P]) - 1
-            print(f"\nP = {P}: tip ({x[0]:.2f}, {x[1]:.2f}, {x[2]:.2f}), rel. error "
-                  + " ".join(f"{e:+.2%}" for e in rel))
-            assert abs(rel[0]) < 0.01 and abs(rel[2]) < 0.011 and abs(rel[1]) < 0.016
+            rod = kirchhoff_rod_tip(float(P), GJ=BB_MAT.G * sec.J)
+            ref = np.array(SIMO_VU_QUOC[P])
+            print(f"\n{torsion} J, P = {P}: tip ({x[0]:.2f}, {x[1]:.2f}, {x[2]:.2f}), rod "
+                  f"({rod[0]:.2f}, {rod[1]:.2f}, {rod[2]:.2f}), Simo & Vu-Quoc {SIMO_VU_QUOC[P]}; "
+                  "vs rod " + " ".join(f"{e:+.2%}" for e in x / rod - 1)
+                  + ", vs Simo & Vu-Quoc " + " ".join(f"{e:+.2%}" for e in x / ref - 1))
+            assert np.all(np.abs(x / rod - 1) < 1.5e-3)
+            if torsion == "polar":
+                assert np.all(np.abs(x / ref - 1) < 0.01)
+            else:
+                assert rod[1] / ref[1] - 1 < -0.009
     assert seen == set(SIMO_VU_QUOC)
 
 

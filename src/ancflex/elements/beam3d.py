@@ -25,6 +25,12 @@ Energy split (derivation in ``docs/beam3d.md``), ``formulation="split"`` (defaul
   ``F = [r_0', d_1, d_2]``, ``E = (F^T F - F_0^T F_0)/2`` (axial ``E_xx``, shear
   ``γ_xy = 2E_xy``, ``γ_xz``, cross-section ``E_yy``, ``E_zz``, ``γ_yz``), times the area.
 
+Curved references (``bending="auto"``, default): an element whose reference frame turns
+along it carries the constant-part energy in the nonlinear part instead, written with the
+components of ``r_0'', d_1', d_2'`` on the current ``(r_0', d_1, d_2)`` minus their
+reference values (``projected_curvature.py``): exact under rigid motion on any reference, and
+equal to ``k ⊗ I_3`` to second order on a straight one.  Straight elements keep ``k``.
+
 Locking remedies (both on by default, both switchable so that their effect can be measured):
 
 * ``poisson="decoupled"``: the normal strains are not coupled by Poisson's ratio
@@ -57,7 +63,6 @@ from ..errors import DimensionError, InputError
 from ..materials import Material
 from ._hermite import gauss_legendre, hermite
 from .base import ElementFamily
-from .projected_curvature import STRAIGHT_TOL, beam_projected_bending
 from .cable import (
     DEFAULT_QUADRATURE,
     Section,
@@ -67,6 +72,7 @@ from .cable import (
     _check_X0,
     _straight_line,
 )
+from .projected_curvature import STRAIGHT_TOL, beam_projected_bending
 
 __all__ = ["Beam3D", "Section", "bending_torsion_weights"]
 
@@ -156,6 +162,17 @@ class Beam3D(ElementFamily):
     section_strain : {"nodal", "interpolated"}
         Cross-section strains from the nodal directors, linearly interpolated (default), or
         from the interpolated directors (locks under large rotation per element).
+    bending : {"auto", "constant", "invariant"}
+        Where the bending/torsion energy of each element lives (docs/beam3d.md, section 2b).
+        ``"auto"`` (default): straight elements keep the seed's constant ``k``; elements whose
+        reference frame turns along them (curved or pre-twisted) get the same energy written
+        on the current frame (projections ``g_j · g_k'`` minus their reference values) in the
+        nonlinear part, exactly invariant under rigid motion.  ``"constant"``: the seed's
+        ``k`` everywhere (first-order invariant on curved references); ``"invariant"``: the
+        projected energy everywhere.
+    straight_tol : float
+        An element is straight when ``L max(|r0''|, |d1'|, |d2'|) <= straight_tol`` in the
+        reference (default 1e-8).
     """
 
     dim = 3

@@ -32,8 +32,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["GradientProductEnergy", "beam_projected_bending", "plate_projected_bending",
-           "STRAIGHT_TOL"]
+__all__ = [
+    "STRAIGHT_TOL",
+    "GradientProductEnergy",
+    "beam_projected_bending",
+    "plate_projected_bending",
+]
 
 #: default tolerance of the per-element straight/flat decision: an element keeps the constant
 #: bending matrix when its reference gradient derivatives, times the element size, are below
