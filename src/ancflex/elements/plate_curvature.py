@@ -31,6 +31,10 @@ from .projected_curvature import STRAIGHT_TOL, plate_projected_bending
 __all__ = ["CurvedPlate", "plate_is_affine"]
 
 _BENDING = ("auto", "constant", "invariant")
+#: Gauss points per direction for the projected bending energy: exact for its quadratic part
+#: at a flat reference (degree 6, as ``K_kappa``'s 4 x 4 rule) with margin; the curvature
+#: terms of a curved reference are not polynomial-exact at any affordable order
+BENDING_QUADRATURE = 5
 
 
 def _columns(size: np.ndarray, n: int):
@@ -91,7 +95,7 @@ class CurvedPlate(Plate):
         self._pidx = np.flatnonzero(sel)
         self._proj = None
         if self._pidx.size:
-            B, W = _columns(self.size[self._pidx], self.quadrature)
+            B, W = _columns(self.size[self._pidx], BENDING_QUADRATURE)
             self._proj = plate_projected_bending(B, W, self.D, material.nu, self.X0[self._pidx])
 
     @classmethod

@@ -80,6 +80,8 @@ class GradientProductEnergy:
         self.nel, self.np_, self.nc, self.nsh = self.B.shape
         self.dots = [(int(s), int(j), int(k), float(c)) for s, j, k, c in dots]
         self.triples = [(int(s), int(j), int(k), int(ll), float(c)) for s, j, k, ll, c in triples]
+        off = self.D - np.diag(np.diag(self.D))
+        self._Ddiag = np.diag(self.D).copy() if not np.any(off) else None
         self.ref = np.zeros((self.nel, self.np_, self.ns))
         self.ref = self.strains(X0)[1]
 
@@ -110,40 +112,75 @@ class GradientProductEnergy:
         _, s = self.strains(X)
         return 0.5 * np.einsum("ep,eps,eps->e", self.W, s, s @ self.D)
 
+    def _stress(self, s):
+        Ds = s * self._Ddiag if self._Ddiag is not None else s @ self.D
+        return Ds * self.W[..., None]                             # (nel, np, ns)
+
     def force(self, X):
         """``dU/dX``, shape (nel, nshape, 3)."""
         G, s = self.strains(X)
-        sig = (s @ self.D) * self.W[..., None]                    # (nel, np, ns)
-        dS = self._dstrain(G)
-        dG = np.einsum("eps,epsci->epci", sig, dS)                # dU/dG per point
-        return np.einsum("epca,epci->eai", self.B, dG)
+        sig = self._stress(s)
+        dG = np.zeros_like(G)                                     # dU/dG per point
+        for st, j, k, c in self.dots:
+            w = (c * sig[..., st])[..., None]
+            dG[:, :, j] += w * G[:, :, k]
+            dG[:, :, k] += w * G[:, :, j]
+        for st, j, k, ll, c in self.triples:
+            w = (c * sig[..., st])[..., None]
+            Gj, Gk, Gl = G[:, :, j], G[:, :, k], G[:, :, ll]
+            dG[:, :, j] += w * np.cross(Gk, Gl)
+            dG[:, :, k] += w * np.cross(Gl, Gj)
+            dG[:, :, ll] += w * np.cross(Gj, Gk)
+        return np.swapaxes(self.B.reshape(self.nel, -1, self.nsh), 1, 2) @ \
+            dG.reshape(self.nel, -1, 3)
 
     def force_and_tangent(self, X):
         """Force (nel, nshape, 3) and Hessian (nel, nshape, 3, nshape, 3)."""
         G, s = self.strains(X)
-        sig = (s @ self.D) * self.W[..., None]
-        dS = self._dstrain(G)
-        A = np.einsum("epca,epsci->epsai", self.B, dS)            # ds/dX
+        sig = self._stress(s)
+        dS = self._dstrain(G)                                     # (nel, np, ns, nc, 3)
         nel, nd = self.nel, self.nsh * 3
-        Q = np.einsum("eps,epsai->eai", sig, A)
-        Af = A.reshape(nel, self.np_, self.ns, nd)
-        DA = (self.D @ Af) * self.W[..., None, None]
-        K = np.swapaxes(Af.reshape(nel, -1, nd), 1, 2) @ DA.reshape(nel, -1, nd)
-        # geometric part: sum_s sig_s d2 s / dG dG, mapped by B on both sides
-        H = np.zeros((nel, self.np_, self.nc, 3, self.nc, 3))
-        eye = np.eye(3)
+        A = np.matmul(np.swapaxes(self.B, -1, -2)[:, :, None], dS)   # ds/dX (nel,np,ns,nsh,3)
+        Af = A.reshape(nel, self.np_ * self.ns, nd)
+        Q = (sig.reshape(nel, 1, -1) @ Af).reshape(nel, self.nsh, 3)
+        Wf = self.W[..., None]
+        if self._Ddiag is not None:
+            DA = Af * (Wf * self._Ddiag).reshape(nel, -1, 1)
+        else:
+            # one GEMM over all points (a broadcast matmul of 9 x 9 blocks is far slower)
+            A2 = np.moveaxis(A.reshape(nel, self.np_, self.ns, nd), 2, 0).reshape(self.ns, -1)
+            DA = np.moveaxis((self.D @ A2).reshape(self.ns, nel, self.np_, nd), 0, 2)
+            DA = (DA * Wf[..., None]).reshape(nel, -1, nd)
+        K = (np.swapaxes(Af, 1, 2) @ DA).reshape(nel, self.nsh, 3, self.nsh, 3)
+        # geometric part: sum_s sig_s d2 s / dG dG mapped by B on both sides; the dot
+        # products give a scalar matrix (x I_3), the triple products 3 x 3 blocks
+        Hs = np.zeros((nel, self.np_, self.nc, self.nc))
         for st, j, k, c in self.dots:
-            w = (c * sig[..., st])[..., None, None] * eye
-            H[:, :, j, :, k] += w
-            H[:, :, k, :, j] += w
-        for st, j, k, ll, c in self.triples:
-            w = (c * sig[..., st])[..., None, None]
-            for a_, b_, o_ in ((j, k, ll), (k, ll, j), (ll, j, k)):
-                Sk = -w * _skew(G[:, :, o_])                      # d2 det / dG_a dG_b
-                H[:, :, a_, :, b_] += Sk
-                H[:, :, b_, :, a_] += np.swapaxes(Sk, -1, -2)
-        Kg = np.einsum("epca,epcidj,epdb->eaibj", self.B, H, self.B, optimize=True)
-        return Q, K.reshape(nel, self.nsh, 3, self.nsh, 3) + Kg
+            w = c * sig[..., st]
+            Hs[:, :, j, k] += w
+            Hs[:, :, k, j] += w
+        Bf = self.B.reshape(nel, -1, self.nsh)
+        BH = (Hs @ self.B).reshape(nel, -1, self.nsh)
+        ks = np.swapaxes(Bf, 1, 2) @ BH                           # (nel, nsh, nsh)
+        K += ks[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
+        if self.triples:
+            # d2 det(G_j, G_k, G_l) / dG_a dG_b = -[G_o]x for (a, b, o) cyclic.  Sum the
+            # 3 x 3 weights per column pair (a, b) first, then one GEMM per pair of the
+            # point-wise outer products B_a B_b^T with the 9 entries; symmetrise once.
+            S = {}
+            for st, j, k, ll, c in self.triples:
+                w = (c * sig[..., st])[..., None, None]
+                for a_, b_, o_ in ((j, k, ll), (k, ll, j), (ll, j, k)):
+                    S[(a_, b_)] = S.get((a_, b_), 0.0) - w * _skew(G[:, :, o_])
+            Kt = np.zeros((nel, self.nsh * self.nsh, 9))
+            for (a_, b_), Sab in S.items():
+                O = (self.B[:, :, a_, :, None] * self.B[:, :, b_, None, :]).reshape(
+                    nel, self.np_, -1)
+                Kt += np.swapaxes(O, 1, 2) @ Sab.reshape(nel, self.np_, 9)
+            Kt = Kt.reshape(nel, self.nsh, self.nsh, 3, 3)
+            Kt = Kt + Kt.transpose(0, 2, 1, 4, 3)
+            K += Kt.transpose(0, 1, 3, 2, 4)
+        return Q, K
 
 
 # ---------------------------------------------------------------------- beam and plate builders
