@@ -323,3 +323,24 @@ def test_moment_along_its_gradient_is_rejected_or_warned():
         pm = Model(3)
         pm.add_mesh(rectangular_plate(1.0, 1.0, 1, 1), material=PLATE_MAT, thickness=0.01)
         pm.add_section_moment(0, [1.0, 0.0, 0.0])
+
+
+def test_curved_beam_can_be_reduced():
+    """Curved elements carry no constant bending (``k = 0`` there); Craig-Bampton builds its
+    basis from the seed's matrix (``ElementFamily.basis_stiffness``), so a curved body still
+    reduces; with every interior mode kept the reduced static answer is the full one."""
+    from ancflex.mesh import circular_arc
+    from ancflex.reduction import reduce
+    m = Model(3)
+    body = m.add_mesh(circular_arc(4, radius=1.0, family="beam3d"),
+                      material=Material(E=1.0e7, rho=1000.0, nu=0.3),
+                      section=Section.rectangle(0.01, 0.01))
+    m.fix(body.node_set("start"), ("r", "r_x", "r_y", "r_z"))
+    tip = int(body.node_set("end")[0])
+    m.add_nodal_force(tip, [0.0, 0.0, 1.0])
+    m.finalize()
+    assert abs(m.k_scalar).sum() == 0.0 and abs(m.k_basis_scalar).sum() > 0.0
+    red = reduce(m, modes=12)                  # 3 interior nodes x 4 kinds: the whole space
+    full = solve_static(m, n_steps=1).q_final
+    qr = red.expand(solve_static(red, n_steps=1).q_final)
+    assert np.abs(qr - full).max() < 1e-6 * np.abs(full - m.reference_coordinates()).max()

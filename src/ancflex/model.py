@@ -417,6 +417,14 @@ class Model:
         m.sum_duplicates()
         k.sum_duplicates()
         self.m_scalar, self.k_scalar, self.mass_vector_scalar = m, k, mvec
+        # the seed's bending matrix also on curved elements (whose bending is nonlinear): the
+        # stiffness reduced bases are built from (ElementFamily.basis_stiffness)
+        self.k_basis_scalar = k
+        if any(np.any(getattr(g.family, "projected", False)) for g in self.groups):
+            kb = [g.family.basis_stiffness().ravel() for g in self.groups]
+            kb += [np.array([0.0])] * len(self.point_masses)
+            self.k_basis_scalar = sp.csr_array((np.concatenate(kb), (r, c)), shape=(ns, ns))
+            self.k_basis_scalar.sum_duplicates()
         eye = sp.identity(d, format="csr")
         self._M = sp.csr_array(sp.kron(m, eye, format="csr"))
         self._Kc = sp.csr_array(sp.kron(k, eye, format="csr"))

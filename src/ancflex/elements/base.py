@@ -62,6 +62,15 @@ class ElementFamily(ABC):
     def scalar_stiffness(self) -> np.ndarray:
         """Scalar constant stiffness ``k``, shape (nel, nshape, nshape); ``K_c,e = k ⊗ I``."""
 
+    def basis_stiffness(self) -> np.ndarray:
+        """Scalar stiffness for building reduced bases (Craig-Bampton), shape like ``k``.
+
+        The seed's linearised bending matrix.  It equals :meth:`scalar_stiffness` unless the
+        family moves the bending of curved elements into the nonlinear part (24-DOF beam,
+        curved plate: ``bending="auto"``); then ``k`` is zero there and this keeps the
+        seed's matrix, a good stiffness to derive modes from."""
+        return self.scalar_stiffness()
+
     @abstractmethod
     def mass_vector(self) -> np.ndarray:
         """``∫ rho A N_a``: shape (nel, nshape); the gravity force is ``mass_vector ⊗ g``."""

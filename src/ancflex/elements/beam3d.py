@@ -488,9 +488,15 @@ class Beam3D(ElementFamily):
             NxNx = np.array([[1.0, -1.0], [-1.0, 1.0]]) / self.L[:, None, None]
             k[:, np.ix_(_RY, _RY)[0], np.ix_(_RY, _RY)[1]] = self.b * NxNx
             k[:, np.ix_(_RZ, _RZ)[0], np.ix_(_RZ, _RZ)[1]] = self.c * NxNx
+            self._k_seed = k.copy()
             k[self._pidx] = 0.0        # their bending is in the nonlinear part
             self._k = k
         return self._k.copy()
+
+    def basis_stiffness(self) -> np.ndarray:
+        """The seed's ``k`` on every element (also the curved ones), for reduced bases."""
+        self.scalar_stiffness()
+        return self._k_seed.copy()
 
     def mass_vector(self) -> np.ndarray:
         """``rho ∫ S dV``: ``rho A ∫H`` on r, r_x; zero on r_y, r_z (centroidal axes)."""

@@ -108,6 +108,10 @@ class CurvedPlate(Plate):
         k[self._pidx] = 0.0            # their bending is in the nonlinear part
         return k
 
+    def basis_stiffness(self) -> np.ndarray:
+        """The seed's ``K_kappa`` on every element, for reduced bases."""
+        return super().scalar_stiffness().copy()
+
     def nonlinear_energy(self, X: np.ndarray) -> np.ndarray:
         U = super().nonlinear_energy(X)
         if self._proj is not None:

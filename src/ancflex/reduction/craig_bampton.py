@@ -748,7 +748,9 @@ def _build_component(model, body, s2n, opts, touched) -> ComponentBasis:
     b, i = scalars[isb], scalars[~isb]
     if bnodes.size > 0.5 * body_nodes.size and i.size:
         log.info("%s: %d of %d nodes are boundary nodes", where, bnodes.size, body_nodes.size)
-    k, m = model.k_scalar, model.m_scalar
+    # the seed's bending matrix, also where curved elements carry their bending in the
+    # nonlinear part (ElementFamily.basis_stiffness; issue 11)
+    k, m = getattr(model, "k_basis_scalar", model.k_scalar), model.m_scalar
     k_ii = sp.csr_array(k[i][:, i])
     k_ib = sp.csr_array(k[i][:, b])
     m_ii = sp.csr_array(m[i][:, i])
