@@ -344,3 +344,22 @@ def test_curved_beam_can_be_reduced():
     full = solve_static(m, n_steps=1).q_final
     qr = red.expand(solve_static(red, n_steps=1).q_final)
     assert np.abs(qr - full).max() < 1e-6 * np.abs(full - m.reference_coordinates()).max()
+
+
+def test_scenario_section_moment(tmp_path):
+    """``kind = "section"`` in ``[[loads.nodal]]``: one table instead of three, the same
+    roll-up as the example's equal split (square section: the shares are equal)."""
+    import pathlib
+
+    from ancflex.scenarios import build_model, load_scenario
+    text = (pathlib.Path(__file__).resolve().parents[1] / "examples" / "beam3d_rollup.toml").read_text()
+    head, _, _ = text.partition("[[loads.nodal]]")
+    text = head + ('[[loads.nodal]]\nbody = "beam"\nnodes = "end"\nmoment = [0.0, 0.0, 0.0523598776]\n'
+                   'kind = "section"\n\n[static]\nn_steps = 20\ntol = 1e-8\n')
+    p = tmp_path / "rollup.toml"
+    p.write_text(text)
+    m = build_model(load_scenario(p))
+    assert len(m.loads) == 2                      # r_x and r_y (r_z is along the moment)
+    q = solve_static(m, n_steps=20).q_final
+    tip = m.bodies["beam"].node_set("end")[0]
+    assert np.linalg.norm(m.node_positions(q, [tip])[0]) < 0.01

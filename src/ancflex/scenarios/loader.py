@@ -9,7 +9,9 @@ Top-level tables
                  geometry and mesh keys of the type
 ``[[constraints]]``  type = pin | clamp | simple_support | fix; body; nodes (a node-set name or
                  a list of node numbers of the body); for ``fix``: kinds, components
-``[loads]``      gravity = [gx, gy, gz]; ``[[loads.nodal]]`` body, nodes, force, moment, kind;
+``[loads]``      gravity = [gx, gy, gz]; ``[[loads.nodal]]`` body, nodes, force, moment, kind
+                 (the gradient the moment acts through; ``"section"`` on a 24-DOF beam:
+                 ``Model.add_section_moment``);
                  ``[[loads.pressure]]`` body, p
 ``[static]``     n_steps, tol
 ``[modal]``      n_modes
@@ -266,7 +268,9 @@ def build_model(sc: Scenario) -> Model:
             for n in nodes:
                 if ld["force"] is not None:
                     model.add_nodal_force(int(n), ld["force"])
-                if ld["moment"] is not None:
+                if ld["moment"] is not None and ld["kind"] == "section":   # 24-DOF beam node
+                    model.add_section_moment(int(n), ld["moment"])
+                elif ld["moment"] is not None:
                     model.add_nodal_moment(int(n), ld["moment"], ld["kind"])
         except InputError as exc:
             raise ScenarioError(ld["key"], str(exc)) from exc
