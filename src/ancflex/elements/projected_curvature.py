@@ -84,6 +84,16 @@ class GradientProductEnergy:
         self._Ddiag = np.diag(self.D).copy() if not np.any(off) else None
         self.ref = np.zeros((self.nel, self.np_, self.ns))
         self.ref = self.strains(X0)[1]
+        # uniform meshes: every element has the same table (outer products cached per pair)
+        self._shared = self.nel > 0 and bool(np.all(self.B == self.B[:1]))
+        self._outers: dict[tuple[int, int], np.ndarray] = {}
+
+    def _outer(self, a: int, b: int) -> np.ndarray:
+        """``B_a B_b^T`` per point of the shared table, shape (np, nshape * nshape)."""
+        if (a, b) not in self._outers:
+            B = self.B[0]
+            self._outers[(a, b)] = (B[:, a, :, None] * B[:, b, None, :]).reshape(self.np_, -1)
+        return self._outers[(a, b)]
 
     def strains(self, X):
         G = self.B @ X[:, None]                                   # (nel, np, nc, 3)
@@ -172,12 +182,18 @@ class GradientProductEnergy:
                 w = (c * sig[..., st])[..., None, None]
                 for a_, b_, o_ in ((j, k, ll), (k, ll, j), (ll, j, k)):
                     S[(a_, b_)] = S.get((a_, b_), 0.0) - w * _skew(G[:, :, o_])
-            Kt = np.zeros((nel, self.nsh * self.nsh, 9))
-            for (a_, b_), Sab in S.items():
-                O = (self.B[:, :, a_, :, None] * self.B[:, :, b_, None, :]).reshape(
-                    nel, self.np_, -1)
-                Kt += np.swapaxes(O, 1, 2) @ Sab.reshape(nel, self.np_, 9)
-            Kt = Kt.reshape(nel, self.nsh, self.nsh, 3, 3)
+            if self._shared:            # one table for all elements: one GEMM per pair
+                Kt = np.zeros((self.nsh * self.nsh, nel * 9))
+                for (a_, b_), Sab in S.items():
+                    Kt += self._outer(a_, b_).T @ np.moveaxis(Sab, 1, 0).reshape(self.np_, -1)
+                Kt = np.moveaxis(Kt.reshape(self.nsh, self.nsh, nel, 3, 3), 2, 0)
+            else:
+                Kt = np.zeros((nel, self.nsh * self.nsh, 9))
+                for (a_, b_), Sab in S.items():
+                    O = (self.B[:, :, a_, :, None] * self.B[:, :, b_, None, :]).reshape(
+                        nel, self.np_, -1)
+                    Kt += np.swapaxes(O, 1, 2) @ Sab.reshape(nel, self.np_, 9)
+                Kt = Kt.reshape(nel, self.nsh, self.nsh, 3, 3)
             Kt = Kt + Kt.transpose(0, 2, 1, 4, 3)
             K += Kt.transpose(0, 1, 3, 2, 4)
         return Q, K
