@@ -363,3 +363,14 @@ def test_scenario_section_moment(tmp_path):
     q = solve_static(m, n_steps=20).q_final
     tip = m.bodies["beam"].node_set("end")[0]
     assert np.linalg.norm(m.node_positions(q, [tip])[0]) < 0.01
+
+
+def test_moment_added_after_assembly_is_checked_too():
+    from ancflex.mesh import straight_line as line
+    m = Model(3)
+    m.add_mesh(line([0, 0, 0], [1, 0, 0], 2, family="beam3d"), material=STEEL,
+               section=Section.rectangle(0.01, 0.01))
+    m.finalize()
+    m.add_nodal_moment(2, [1.0, 0.0, 0.0], kind="r_x")
+    with pytest.raises(InputError, match="does no work"):
+        m.external_force(0.0, m.reference_coordinates())

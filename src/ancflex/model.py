@@ -305,7 +305,12 @@ class Model:
         return self.add_load(Load(vec, amplitude, name=f"force@{node}"))
 
     def add_nodal_moment(self, node: int, moment, kind: str = "r_x", amplitude=None) -> Load:
-        """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`)."""
+        """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`).
+
+        Its component along that gradient does no work; the model refuses a node's moments
+        that do no work at all and warns when a component is lost
+        (:func:`ancflex.loads.check_gradient_moments`).  For a 24-DOF beam node use
+        :meth:`add_section_moment`."""
         return self.add_load(GradientMoment(self.dofs([node], (kind,)), moment, amplitude,
                                             name=f"moment@{node}"))
 
@@ -390,7 +395,7 @@ class Model:
             raise InputError("the model has no nodes; add a mesh first")
         ns, d = self.nscalar, self.dim
         self.q_ref = self.reference_coordinates()
-        check_gradient_moments(self)      # a moment along its own gradient does no work
+        self._check_moment_loads()
         rows, cols, mdat, kdat = [], [], [], []
         mvec = np.zeros(ns)
         for g in self.groups:
@@ -573,8 +578,16 @@ class Model:
             K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
         return self._Kc_mv @ (q - self.q_ref) + Q.ravel(), K
 
+    def _check_moment_loads(self) -> None:
+        """A moment along its own gradient does no work: refuse or warn (once per load set;
+        loads may be added after ``finalize``)."""
+        if getattr(self, "_moments_checked", -1) != len(self.loads):
+            check_gradient_moments(self)
+            self._moments_checked = len(self.loads)
+
     def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         self.finalize()
+        self._check_moment_loads()
         f = self._gravity_force.copy()
         for ld in self.loads:
             f += ld.force(t, q)
