@@ -374,3 +374,43 @@ def test_moment_added_after_assembly_is_checked_too():
     m.add_nodal_moment(2, [1.0, 0.0, 0.0], kind="r_x")
     with pytest.raises(InputError, match="does no work"):
         m.external_force(0.0, m.reference_coordinates())
+
+
+def test_mixed_straight_and_curved_meshes_decide_per_element(rng):
+    """A line that runs straight, then bends (and a plate that is flat, then rolls): the
+    straight/flat elements keep the constant matrix, the others are projected, and the whole
+    body is rigid-motion invariant."""
+    from ancflex.mesh import curved_line
+
+    def curve(s):                       # straight for s < 1, then a quarter circle of radius 1
+        return (np.array([s, 0.0, 0.0]) if s <= 1.0 else
+                np.array([1.0 + math.sin(s - 1.0), 1.0 - math.cos(s - 1.0), 0.0]))
+
+    def deriv(s):
+        return (np.array([1.0, 0.0, 0.0]) if s <= 1.0 else
+                np.array([math.cos(s - 1.0), math.sin(s - 1.0), 0.0]))
+    m = Model(3)
+    m.add_mesh(curved_line(curve, np.linspace(0.0, 1.0 + math.pi / 2, 9), derivative=deriv,
+                           family="beam3d"), material=STEEL, section=Section.rectangle(0.01, 0.01))
+    beam = m.groups[0].family
+    ends = np.linspace(0.0, 1.0 + math.pi / 2, 9)[1:]
+    assert np.array_equal(beam.projected, ends > 1.0 + 1e-12)
+    assert beam.projected.any() and not beam.projected.all()
+    # plate: flat for x < 0.4, then a cylinder of radius 0.5
+    mesh = rectangular_plate(1.2, 0.3, 6, 1)
+    x = mesh.coords[:, 0, 0].copy()
+    th = np.clip(x - 0.4, 0.0, None) / 0.5
+    mesh.coords[:, 0, 0] = np.where(x <= 0.4, x, 0.4 + 0.5 * np.sin(th))
+    mesh.coords[:, 0, 2] = np.where(x <= 0.4, 0.0, 0.5 * (1 - np.cos(th)))
+    mesh.coords[:, 1] = np.column_stack([np.cos(th), np.zeros_like(th), np.sin(th)])
+    m.add_mesh(mesh, material=PLATE_MAT, thickness=0.01)
+    plate = m.groups[1].family
+    assert isinstance(plate, CurvedPlate)
+    assert np.array_equal(plate.projected, np.arange(6) >= 2)      # element 2 starts at 0.4
+    q0 = m.reference_coordinates()
+    m.finalize()
+    k = m.k_scalar.toarray()
+    assert np.abs(k).max() > 0                                  # constant part kept where true
+    fscale = np.abs(m.internal_force(q0 + 1e-4 * rng.standard_normal(q0.size))).max()
+    q = rigidly_moved(m, random_rotation(rng), rng.standard_normal(3))
+    assert np.abs(m.internal_force(q)).max() < 1e-10 * fscale
