@@ -414,3 +414,13 @@ def test_mixed_straight_and_curved_meshes_decide_per_element(rng):
     fscale = np.abs(m.internal_force(q0 + 1e-4 * rng.standard_normal(q0.size))).max()
     q = rigidly_moved(m, random_rotation(rng), rng.standard_normal(3))
     assert np.abs(m.internal_force(q)).max() < 1e-10 * fscale
+    # tangent (native plate layout with a subset of projected elements) = finite differences
+    q = q0 + 1e-2 * rng.standard_normal(q0.size)
+    _, K = m.internal_force_and_tangent(q)
+    K = K.toarray() if hasattr(K, "toarray") else np.asarray(K)
+    h = 1e-6
+    for j in rng.choice(q.size, 10, replace=False):
+        d = np.zeros(q.size)
+        d[j] = h
+        fd = (m.internal_force(q + d) - m.internal_force(q - d)) / (2 * h)
+        assert np.abs(fd - K[:, j]).max() < 1e-6 * np.abs(K).max()

@@ -141,7 +141,15 @@ class CurvedPlate(Plate):
         if self._proj is not None:
             Qp, Kp = self._projected_blocks(X)
             Q[self._pidx] += Qp
-            full = np.zeros((self.nel, 16, 16, 3, 3))
-            full[self._pidx] = Kp
-            Kn = Kn + full.ravel()[self.native_order()]
+            Kn[self._native_slots()] += Kp.ravel()
         return Q, Kn
+
+    def _native_slots(self) -> np.ndarray:
+        """Indices in the native tangent of the projected elements' block entries (cached)."""
+        if getattr(self, "_slots", None) is None:
+            order = self.native_order()
+            inv = np.empty(order.size, dtype=np.int64)
+            inv[order] = np.arange(order.size)
+            blk = (self._pidx[:, None] * 2304 + np.arange(2304)[None, :]).ravel()
+            self._slots = inv[blk]
+        return self._slots
