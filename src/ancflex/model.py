@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from .constraints.base import Constraint, CoordinateConstraint
 from .elements.base import ElementFamily
 from .errors import DimensionError, InputError
-from .loads import GradientMoment, Load, PressureLoad
+from .loads import GradientMoment, Load, PressureLoad, check_gradient_moments, section_moment_split
 from .materials import Material
 from .mesh.base import Mesh
 
@@ -305,9 +305,32 @@ class Model:
         return self.add_load(Load(vec, amplitude, name=f"force@{node}"))
 
     def add_nodal_moment(self, node: int, moment, kind: str = "r_x", amplitude=None) -> Load:
-        """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`)."""
+        """A moment at ``node`` through its gradient ``kind`` (see :class:`GradientMoment`).
+
+        Its component along that gradient does no work; the model refuses a node's moments
+        that do no work at all and warns when a component is lost
+        (:func:`ancflex.loads.check_gradient_moments`).  For a 24-DOF beam node use
+        :meth:`add_section_moment`."""
         return self.add_load(GradientMoment(self.dofs([node], (kind,)), moment, amplitude,
                                             name=f"moment@{node}"))
+
+    def add_section_moment(self, node: int, moment, amplitude=None) -> list[Load]:
+        """A moment on a 24-DOF beam node, shared by ``r_x, r_y, r_z`` in proportion to the
+        element's stiffness shares (:func:`ancflex.loads.section_moment_split`), so that it
+        does the work ``M · dtheta`` and distorts no section.  Returns the gradient loads."""
+        from .elements.beam3d import Beam3D
+        kinds = self.node_kinds[int(node)] if 0 <= int(node) < len(self.node_kinds) else ()
+        for g in self.groups:
+            if not isinstance(g.family, Beam3D) or "r_y" not in kinds:
+                continue
+            hit = np.argwhere(g.scalar_conn == self.scalar_index(int(node), "r_y"))
+            if hit.size:
+                e, a = int(hit[0, 0]), int(hit[0, 1])
+                split = section_moment_split(g.family, e, 0 if a < 4 else 1, moment)
+                return [self.add_nodal_moment(int(node), m, kind=k, amplitude=amplitude)
+                        for k, m in split.items() if np.any(m != 0.0)]
+        raise InputError(f"add_section_moment needs a node of a 24-DOF beam (beam3d), node "
+                         f"{node} is not one; use add_nodal_moment(node, moment, kind)")
 
     def add_pressure(self, body: str, p: float, amplitude=None) -> Load:
         """Follower pressure ``p`` [Pa] on every plate element of ``body``."""
@@ -372,6 +395,7 @@ class Model:
             raise InputError("the model has no nodes; add a mesh first")
         ns, d = self.nscalar, self.dim
         self.q_ref = self.reference_coordinates()
+        self._check_moment_loads()
         rows, cols, mdat, kdat = [], [], [], []
         mvec = np.zeros(ns)
         for g in self.groups:
@@ -398,6 +422,14 @@ class Model:
         m.sum_duplicates()
         k.sum_duplicates()
         self.m_scalar, self.k_scalar, self.mass_vector_scalar = m, k, mvec
+        # the seed's bending matrix also on curved elements (whose bending is nonlinear): the
+        # stiffness reduced bases are built from (ElementFamily.basis_stiffness)
+        self.k_basis_scalar = k
+        if any(np.any(getattr(g.family, "projected", False)) for g in self.groups):
+            kb = [g.family.basis_stiffness().ravel() for g in self.groups]
+            kb += [np.array([0.0])] * len(self.point_masses)
+            self.k_basis_scalar = sp.csr_array((np.concatenate(kb), (r, c)), shape=(ns, ns))
+            self.k_basis_scalar.sum_duplicates()
         eye = sp.identity(d, format="csr")
         self._M = sp.csr_array(sp.kron(m, eye, format="csr"))
         self._Kc = sp.csr_array(sp.kron(k, eye, format="csr"))
@@ -546,8 +578,16 @@ class Model:
             K = sp.csr_array((data, self._csr_indices, self._csr_indptr), shape=(self.ndof, self.ndof))
         return self._Kc_mv @ (q - self.q_ref) + Q.ravel(), K
 
+    def _check_moment_loads(self) -> None:
+        """A moment along its own gradient does no work: refuse or warn (once per load set;
+        loads may be added after ``finalize``)."""
+        if getattr(self, "_moments_checked", -1) != len(self.loads):
+            check_gradient_moments(self)
+            self._moments_checked = len(self.loads)
+
     def external_force(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         self.finalize()
+        self._check_moment_loads()
         f = self._gravity_force.copy()
         for ld in self.loads:
             f += ld.force(t, q)
