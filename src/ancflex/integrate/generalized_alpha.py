@@ -88,6 +88,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import AncflexWarning, InputError
+from ..solvers._sparse import SparseIterationSolver
 from . import newton as _nw
 from .base import Integrator, State
 from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weighted_max_norm
@@ -123,6 +124,11 @@ class GeneralizedAlpha(Integrator):
         Spectral radius at infinity.
     start : {'perturbed', 'consistent'}
         Starting value of the pseudo-acceleration (see the module docstring).
+    eliminate_fixed : bool
+        Sparse path only: eliminate the coordinates fixed by single-entry constraint rows
+        instead of carrying their multipliers in the saddle system, and factorise the
+        remaining matrix by Cholesky (CHOLMOD) when it is symmetric (see
+        :mod:`ancflex.solvers._sparse`); ``False``: SuperLU on the full saddle system.
 
     Examples
     --------
@@ -135,7 +141,9 @@ class GeneralizedAlpha(Integrator):
     order = 2
 
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
-                 start: str = "perturbed", **options):
+                 start: str = "perturbed", eliminate_fixed: bool = True, **options):
+        self.eliminate_fixed = bool(eliminate_fixed)
+        self._sparse_solver = None   # SparseIterationSolver: patterns + symbolic analysis
         self.rho_inf = float(rho_inf)
         self.alpha_m, self.alpha_f, self.beta, self.gamma = chung_hulbert_parameters(rho_inf)
         if start not in ("perturbed", "consistent"):
@@ -249,15 +257,26 @@ class GeneralizedAlpha(Integrator):
         K, D = sysm.force_jacobians(t1, q, v)
         self.n_jac += 1
         sparse = self.linear_solver == "sparse"
-        conv = sp.csr_matrix if sparse else to_dense
-        A = conv(self.M) + s * conv(K)
-        if D is not None:
-            A = A + (s * gv) * conv(D)
-        if Cq is not None:
-            Kl = self._constraint_stiffness(t1, q, lam, Cq)
+        Kl = self._constraint_stiffness(t1, q, lam, Cq) if Cq is not None else None
+        if sparse and self.eliminate_fixed:
+            # pattern-cached sum, fixed coordinates eliminated, Cholesky when symmetric
+            terms = [(self.M, 1.0), (K, s)]
+            if D is not None:
+                terms.append((D, s * gv))
+            if Kl is not None:
+                terms.append((Kl, s))
+            if self._sparse_solver is None:
+                self._sparse_solver = SparseIterationSolver()
+            lin = self._sparse_solver.factor(terms, Cq)
+            diagA = np.abs(lin.diagonal())
+        else:
+            conv = sp.csr_matrix if sparse else to_dense
+            A = conv(self.M) + s * conv(K)
+            if D is not None:
+                A = A + (s * gv) * conv(D)
             if Kl is not None:
                 A = A + s * conv(Kl)
-        diagA = np.abs(A.diagonal() if sparse else np.diag(A)).astype(float)
+            diagA = np.abs(A.diagonal() if sparse else np.diag(A)).astype(float)
         dmax = float(diagA.max()) if diagA.size else 1.0
         diagA[diagA <= 1e-14 * dmax] = dmax if dmax > 0 else 1.0
         if Cq is not None:
@@ -266,8 +285,11 @@ class GeneralizedAlpha(Integrator):
             rown[rown == 0.0] = 1.0
         else:
             rown = np.ones(0)
-        S = saddle_matrix(A, Cq, self.linear_solver) if Cq is not None else A
-        self._lin = LinearSolver(S, self.linear_solver)
+        if sparse and self.eliminate_fixed:
+            self._lin = lin
+        else:
+            S = saddle_matrix(A, Cq, self.linear_solver) if Cq is not None else A
+            self._lin = LinearSolver(S, self.linear_solver)
         self.n_factorizations += 1
         self._diagA, self._rown = diagA, rown
         self._lin_fresh = True

@@ -1,0 +1,364 @@
+"""Sparse iteration matrices with fixed coordinates eliminated, factorised by Cholesky.
+
+The implicit integrators solve, at every Newton iteration, the saddle-point system
+
+.. math::
+
+    \\begin{bmatrix} A & C_q^T \\\\ C_q & 0 \\end{bmatrix}
+    \\begin{bmatrix} \\Delta q \\\\ \\Delta \\mu \\end{bmatrix}
+    = \\begin{bmatrix} b_q \\\\ b_c \\end{bmatrix},
+    \\qquad A = \\sum_k c_k A_k \\quad (M,\\ s K,\\ s\\,\\gamma/(\\beta h)\\, D, \\dots).
+
+:class:`SparseIterationSolver` keeps what does not change between Newton iterations and time
+steps (the sparsity patterns), and per factorisation does only numerical work:
+
+* **Pattern sum.**  The union pattern of the ``A_k`` is computed once; each term is added by
+  an index map on its data array (no sparse-matrix additions).
+* **Elimination of fixed coordinates.**  A constraint row with one entry (``alpha_i q_j =
+  ...``: pins, clamps, supports, latches, drives of single coordinates) fixes ``Delta q_j =
+  b_c,i / alpha_i``.  Those coordinates are removed; the remaining ("general") rows stay as a
+  smaller saddle system on the free coordinates ``f``:
+  ``[[A_ff, G_f^T], [G_f, 0]] [dq_f; dmu_G] = [b_f - A_fF dq_F; b_G - G_F dq_F]``, and the
+  eliminated rows' multipliers follow from their equation rows,
+  ``alpha_i dmu_i = b_j - (A dq)_j - (G^T dmu_G)_j``.  This is the same solution as the full
+  saddle system (an exact rearrangement), without the zero block that forces an indefinite
+  LU with pivoting.
+* **Symmetric factorisation.**  When no general rows remain and ``A`` is symmetric (checked
+  on the values, relative ``SYMMETRY_RTOL``: it is, for example, for ``M + s K`` of elastic
+  elements with Rayleigh damping; follower loads, drag and finite-difference constraint
+  stiffness are not), ``A_ff`` is factorised by supernodal Cholesky (CHOLMOD through
+  ``cvxopt.cholmod``), with the symbolic analysis (fill-reducing ordering, elimination tree)
+  done once per pattern and re-used by every numerical factorisation.  A matrix that is not
+  positive definite (a Cholesky failure), a non-symmetric one, one with general constraint
+  rows or a machine without cvxopt uses SuperLU (``scipy.sparse.linalg.splu``).
+
+The backend was chosen by measurement (``benchmarks/bench_sparse_solvers.py``): on the
+falling plate's iteration matrix CHOLMOD's numerical factorisation is 3-6x faster than
+SuperLU (16 x 16 ... 32 x 32 plates), QDLDL and cholespy (no numeric-only refactorisation)
+are not faster than SuperLU at 32 x 32, and MKL Pardiso (``pypardiso``) is about 1.7x faster
+than CHOLMOD numerically but needs the 230 MB MKL runtime, available for x86 only.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import SingularSystemError
+
+#: ``A`` counts as symmetric when ``max |A - A^T| <= SYMMETRY_RTOL * max |A|``
+SYMMETRY_RTOL = 1e-12
+#: Symmetric backends tried in this order (the first importable one is used); ``superlu``
+#: is always available.
+SYMMETRIC_BACKENDS = ("cholmod", "superlu")
+
+
+def _cholmod():
+    """``(cvxopt, cvxopt.cholmod)`` or ``None`` when cvxopt is not installed."""
+    try:
+        import cvxopt
+        import cvxopt.cholmod as chm
+    except ImportError:
+        return None
+    return cvxopt, chm
+
+
+def symmetric_backend() -> str:
+    """The symmetric backend in use: ``'cholmod'`` when cvxopt imports, else ``'superlu'``."""
+    for name in SYMMETRIC_BACKENDS:
+        if name == "superlu" or (name == "cholmod" and _cholmod() is not None):
+            return name
+    return "superlu"
+
+
+def _splu(A, what: str):
+    from ..integrate.newton import SPLU_OPTIONS
+    try:
+        return spla.splu(sp.csc_matrix(A), **SPLU_OPTIONS)
+    except RuntimeError as exc:  # "Factor is exactly singular"
+        raise SingularSystemError(f"singular {what} ({A.shape[0]} x {A.shape[0]}): {exc}") from exc
+
+
+def _subset(k: np.ndarray, keys: np.ndarray) -> bool:
+    """Sorted ``k`` is contained in sorted ``keys``."""
+    if k.size == 0:
+        return True
+    pos = np.minimum(np.searchsorted(keys, k), keys.size - 1)
+    return bool(np.all(keys[pos] == k))
+
+
+def _keys(indptr: np.ndarray, indices: np.ndarray, ncol: int) -> np.ndarray:
+    rows = np.repeat(np.arange(indptr.size - 1, dtype=np.int64), np.diff(indptr))
+    return rows * ncol + indices.astype(np.int64)
+
+
+class _Pattern:
+    """The union CSR pattern of the terms of ``A`` and everything derived from it."""
+
+    def __init__(self, mats, n: int):
+        tkeys = [_keys(A.indptr, A.indices, n) for A in mats]
+        big = max(range(len(mats)), key=lambda i: tkeys[i].size)
+        keys = tkeys[big]
+        for i, k in enumerate(tkeys):      # usually every term lies in the tangent's pattern
+            if i != big and not _subset(k, keys):
+                keys = np.sort(np.concatenate([keys, k]))
+                keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+        # a structurally symmetric union (explicit zeros added where needed), so that the
+        # value symmetry test and the lower triangle are plain index maps
+        tk = np.sort((keys % n) * n + keys // n)
+        if not (tk.size == keys.size and np.array_equal(tk, keys)):
+            keys = np.sort(np.concatenate([keys, tk]))
+            keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+        rows = keys // n
+        self.n = n
+        self.indices = (keys % n).astype(np.int32 if n < 2**31 else np.int64)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+        self.keys = keys
+        self.nnz = keys.size
+        self.term_patterns = [(A.indptr.copy(), A.indices.copy()) for A in mats]
+        self.term_maps = [np.searchsorted(keys, k) for k in tkeys]
+        dk = np.arange(n, dtype=np.int64) * (n + 1)
+        pos = np.searchsorted(keys, dk)
+        pos = np.minimum(pos, keys.size - 1)
+        self.diag_pos = np.where(keys[pos] == dk, pos, -1)
+        # transpose permutation: data of A^T in A's pattern
+        self.tperm = np.searchsorted(keys, (keys % n) * n + keys // n)
+        self.struct_symmetric = True
+        self.elim = {}      # fixed-coordinate set (bytes) -> _Elimination
+
+    def matches(self, mats) -> bool:
+        if len(mats) != len(self.term_patterns):
+            return False
+        for A, (ip, ix) in zip(mats, self.term_patterns):
+            if not (A.indptr.size == ip.size and A.indices.size == ix.size
+                    and np.array_equal(A.indptr, ip) and np.array_equal(A.indices, ix)):
+                return False
+        return True
+
+    def sum(self, mats, coefs) -> np.ndarray:
+        data = np.zeros(self.nnz)
+        for A, c, pos in zip(mats, coefs, self.term_maps):
+            if c == 1.0:
+                data[pos] += A.data
+            else:
+                data[pos] += c * A.data
+        return data
+
+    def csr(self, data):
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+
+class _Elimination:
+    """Index maps of ``A_ff`` (the free-free block) for one set of fixed coordinates."""
+
+    def __init__(self, P: _Pattern, fixed: np.ndarray):
+        n = P.n
+        self.fixed = fixed
+        free = np.ones(n, dtype=bool)
+        free[fixed] = False
+        self.free = np.flatnonzero(free)
+        newidx = -np.ones(n, dtype=np.int64)
+        newidx[self.free] = np.arange(self.free.size)
+        r, c = P.keys // n, P.keys % n
+        keep = free[r] & free[c]
+        # A_ff in CSC order, all entries (SuperLU) and the lower triangle (CHOLMOD)
+        fr, fc = newidx[r[keep]], newidx[c[keep]]
+        pos = np.flatnonzero(keep)
+        if P.struct_symmetric:
+            # CSC order of A is the CSR order of A^T: entry (r, c) in CSR order is the CSC
+            # entry (c, r), whose value sits at tperm
+            self.ff_pos = P.tperm[pos]
+            rows_csc, cols_csc = fc, fr
+        else:
+            order = np.lexsort((fr, fc))              # by column, then row
+            self.ff_pos = pos[order]
+            rows_csc, cols_csc = fr[order], fc[order]
+        self.ff_rows = rows_csc.astype(np.int32)
+        nf = self.free.size
+        self.ff_colptr = np.concatenate([[0], np.cumsum(np.bincount(cols_csc, minlength=nf))])
+        low = rows_csc >= cols_csc
+        self.low_pos = self.ff_pos[low]
+        self.low_rows = self.ff_rows[low]
+        self.low_cols = cols_csc[low].astype(np.int32)
+        self.low_colptr = np.concatenate([[0], np.cumsum(np.bincount(self.low_cols, minlength=nf))])
+        # rows F of A (for the eliminated multipliers) and columns F (for dq_F != 0)
+        keepF_r = ~free[r]
+        self.Frow_pos = np.flatnonzero(keepF_r)
+        self.Frow_r = np.searchsorted(fixed, r[keepF_r])
+        self.Frow_c = c[keepF_r]
+        keepF_c = ~free[c]
+        self.Fcol_pos = np.flatnonzero(keepF_c)
+        self.Fcol_r = r[keepF_c]
+        self.Fcol_c = np.searchsorted(fixed, c[keepF_c])
+        self.symbolic = None       # CHOLMOD symbolic factor (per pattern, re-used)
+        self.cvx_matrix = None
+
+    def A_ff(self, data) -> sp.csc_matrix:
+        nf = self.free.size
+        return sp.csc_matrix((data[self.ff_pos], self.ff_rows, self.ff_colptr), shape=(nf, nf))
+
+
+class SparseIterationSolver:
+    """Builds and factorises ``[[sum c_k A_k, C_q^T], [C_q, 0]]`` with the caching above.
+
+    One instance lives as long as the integrator; :meth:`factor` returns a
+    :class:`EliminatedFactor` with ``solve(b) -> x`` for the full saddle right-hand side
+    ``b = [b_q; b_c]`` (the same vector and ordering as the saddle-point LU, so the caller
+    does not change).
+    """
+
+    def __init__(self, what: str = "iteration matrix"):
+        self.what = what
+        self._pattern: _Pattern | None = None
+        self.backend_used: str | None = None   # last factorisation's backend (for tests, stats)
+
+    def factor(self, terms, Cq) -> EliminatedFactor:
+        """``terms``: list of ``(sparse matrix, coefficient)``; ``Cq``: constraint Jacobian
+        (sparse or ``None``)."""
+        mats, coefs = [], []
+        n = None
+        for A, c in terms:
+            A = sp.csr_matrix(A)
+            if not A.has_canonical_format:
+                A = A.copy()
+                A.sum_duplicates()
+            mats.append(A)
+            coefs.append(float(c))
+            n = A.shape[0]
+        P = self._pattern
+        if P is None or P.n != n or not P.matches(mats):
+            P = self._pattern = _Pattern(mats, n)
+        data = P.sum(mats, coefs)
+        return EliminatedFactor(self, P, data, Cq)
+
+
+class EliminatedFactor:
+    """One factorisation (see :class:`SparseIterationSolver`)."""
+
+    def __init__(self, owner: SparseIterationSolver, P: _Pattern, data: np.ndarray, Cq):
+        self.n = n = P.n
+        self.data = data
+        self.P = P
+        what = owner.what
+        if Cq is None or Cq.shape[0] == 0:
+            m = 0
+            Cq = sp.csr_matrix((0, n))
+        else:
+            Cq = sp.csr_matrix(Cq)
+            m = Cq.shape[0]
+        self.m = m
+        counts = np.diff(Cq.indptr)
+        single = np.flatnonzero(counts == 1)
+        cols = Cq.indices[Cq.indptr[single]]
+        vals = Cq.data[Cq.indptr[single]]
+        ok = vals != 0.0
+        single, cols, vals = single[ok], cols[ok], vals[ok]
+        # a coordinate fixed by two rows is a redundant constraint: keep the second as general
+        _, first = np.unique(cols, return_index=True)
+        single, cols, vals = single[first], cols[first], vals[first]
+        order = np.argsort(cols)
+        self.S_rows, self.fixed, self.alpha = single[order], cols[order], vals[order]
+        general = np.ones(m, dtype=bool)
+        general[self.S_rows] = False
+        self.G_rows = np.flatnonzero(general)
+        key = self.fixed.tobytes()
+        E = P.elim.get(key)
+        if E is None:
+            E = P.elim[key] = _Elimination(P, self.fixed)
+        self.E = E
+        G = Cq[self.G_rows] if self.G_rows.size else None
+        self.G = G
+        if G is not None:
+            Gc = sp.csc_matrix(G)
+            self.G_f = Gc[:, E.free]
+            self.G_F = Gc[:, self.fixed]
+        nf = E.free.size
+        self.backend = None
+        symmetric = G is None and P.struct_symmetric and self._is_symmetric(data)
+        if symmetric and symmetric_backend() == "cholmod" and nf > 0:
+            self._factor_cholmod(data)
+        if self.backend is None:
+            Aff = E.A_ff(data)
+            if G is not None:
+                S = sp.bmat([[Aff, self.G_f.T], [self.G_f, None]], format="csc")
+            else:
+                S = Aff
+            self._lu = _splu(S, what) if S.shape[0] else None
+            self.backend = "superlu"
+        owner.backend_used = self.backend
+
+    def _is_symmetric(self, data) -> bool:
+        amax = float(np.max(np.abs(data))) if data.size else 0.0
+        return float(np.max(np.abs(data - data[self.P.tperm]))) <= SYMMETRY_RTOL * amax
+
+    def _factor_cholmod(self, data) -> None:
+        cvxopt, chm = _cholmod()
+        E = self.E
+        vals = cvxopt.matrix(data[E.low_pos])
+        if E.cvx_matrix is None:
+            nf = E.free.size
+            E.cvx_matrix = cvxopt.spmatrix(vals, cvxopt.matrix(E.low_rows), cvxopt.matrix(E.low_cols),
+                                           (nf, nf))
+            if len(E.cvx_matrix.V) != E.low_pos.size:     # cvxopt dropped or merged entries
+                E.cvx_matrix = None
+                return
+        A = E.cvx_matrix
+        A.V = vals
+        try:
+            if E.symbolic is None:
+                E.symbolic = chm.symbolic(A, uplo="L")
+            chm.numeric(A, E.symbolic)
+        except ArithmeticError:
+            # not positive definite (or singular): SuperLU decides; analyse afresh next time
+            E.symbolic = None
+            return
+        self._F = E.symbolic
+        self._cvx = cvxopt
+        self._chm = chm
+        self.backend = "cholmod"
+
+    def diagonal(self) -> np.ndarray:
+        pos = self.P.diag_pos
+        return np.where(pos >= 0, self.data[np.maximum(pos, 0)], 0.0)
+
+    def _solve_ff(self, b: np.ndarray) -> np.ndarray:
+        if self.backend == "cholmod":
+            B = self._cvx.matrix(b)
+            self._chm.solve(self._F, B)
+            return np.array(B).reshape(-1)
+        return self._lu.solve(b) if self._lu is not None else b[:0]
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``x = [dq; dmu]`` from ``b = [b_q; b_c]`` (constraint rows in ``C_q`` order)."""
+        n, m, E = self.n, self.m, self.E
+        b = np.asarray(b, dtype=float)
+        bq, bc = b[:n], b[n:]
+        dq = np.empty(n)
+        dqF = bc[self.S_rows] / self.alpha
+        dq[self.fixed] = dqF
+        rhs_f = bq[E.free].copy()
+        nzF = bool(np.any(dqF != 0.0))
+        if nzF:      # - A_fF dq_F (usually zero: the pins' residuals vanish after one iteration)
+            contrib = np.bincount(E.Fcol_r, self.data[E.Fcol_pos] * dqF[E.Fcol_c], minlength=n)
+            rhs_f -= contrib[E.free]
+        x = np.zeros(n + m)
+        if self.G is not None:
+            bG = bc[self.G_rows]
+            if nzF:
+                bG = bG - self.G_F @ dqF
+            sol = self._solve_ff(np.concatenate([rhs_f, bG]))
+            dq[E.free] = sol[:E.free.size]
+            dmuG = sol[E.free.size:]
+            x[n + self.G_rows] = dmuG
+        else:
+            dq[E.free] = self._solve_ff(rhs_f)
+        x[:n] = dq
+        if self.S_rows.size:
+            # rows F of the equations: (A dq)_F + alpha dmu_S + (G^T dmu_G)_F = b_F
+            AdqF = np.bincount(E.Frow_r, self.data[E.Frow_pos] * dq[E.Frow_c],
+                               minlength=self.fixed.size)
+            rF = bq[self.fixed] - AdqF
+            if self.G is not None:
+                rF = rF - self.G_F.T @ dmuG
+            x[n + self.S_rows] = rF / self.alpha
+        return x
