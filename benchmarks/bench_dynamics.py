@@ -122,10 +122,70 @@ def breakdown(n: int, steps: int, h: float = 1e-3) -> None:
           f" rest (sparse-matrix sums, residuals, bookkeeping) {100 * rest / wall:.0f} %")
 
 
+def steady(n: int, steps: int, warm: int = 2, h: float = 1e-3, **kw) -> dict:
+    """Wall time per step of ``steps`` steps after ``warm`` warm-up steps (the set-up: model
+    assembly, the first consistent accelerations, pattern maps and the symbolic analysis,
+    is reported separately as ``setup``), one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    from ancflex.integrate.generalized_alpha import GeneralizedAlpha
+    with threadpool_limits(1):
+        t0 = time.perf_counter()
+        m = falling_plate(n)
+        integ = GeneralizedAlpha(m, 0.0, 1.0, h, rho_inf=1.0, linear_solver="sparse", **kw)
+        for _ in range(warm):
+            integ.step()
+        t1 = time.perf_counter()
+        it0, f0 = integ.n_newton, integ.n_factorizations
+        for _ in range(steps):
+            integ.step()
+        t2 = time.perf_counter()
+    backend = integ._sparse_solver.backend_used if getattr(integ, "_sparse_solver", None) else "superlu (saddle)"
+    return dict(ndof=m.ndof, step=(t2 - t1) / steps, setup=t1 - t0, steps=steps,
+                newton=(integ.n_newton - it0) / steps, fact=(integ.n_factorizations - f0) / steps,
+                backend=backend)
+
+
+STEADY_STEPS = {2: 50, 4: 40, 8: 20, 16: 10, 32: 5, 64: 3}
+
+
+def scaling_series(sizes, old_up_to: int = 32) -> None:
+    """Per-step cost, old path (SuperLU on the saddle system) against the new one (pins
+    eliminated, CHOLMOD), full and modified Newton; growth per doubling of coordinates."""
+    print("\nper-step cost after 2 warm-up steps (1 BLAS thread), h = 1e-3, rho_inf = 1:")
+    print(f"{'mesh':>7} {'ndof':>6} {'path':>34} {'steps':>5} {'Newton/st':>9} {'LU/st':>6} "
+          f"{'setup s':>8} {'ms/step':>9} {'x prev':>7} {'per doubling':>12}")
+    prev = {}
+    for n in sizes:
+        cases = []
+        if n <= old_up_to:
+            cases.append(("saddle SuperLU, full Newton", dict(eliminate_fixed=False)))
+        cases += [("eliminated, full Newton", {}),
+                  ("eliminated, modified Newton", dict(newton="modified"))]
+        for label, kw in cases:
+            r = steady(n, STEADY_STEPS[n], **kw)
+            name = f"{label} [{r['backend']}]"
+            grow = per_d = ""
+            if label in prev:
+                ratio = r["step"] / prev[label][0]
+                doublings = np.log2(r["ndof"] / prev[label][1])
+                grow = f"{ratio:.2f}"
+                per_d = f"{ratio ** (1.0 / doublings):.2f}"
+            prev[label] = (r["step"], r["ndof"])
+            print(f"{n:>3} x {n:<3} {r['ndof']:6d} {name:>34} {r['steps']:5d} {r['newton']:9.2f} "
+                  f"{r['fact']:6.2f} {r['setup']:8.2f} {1e3 * r['step']:9.2f} {grow:>7} {per_d:>12}",
+                  flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--scaling", type=int, nargs="*", default=None,
+                    help="only the per-step scaling series for these meshes (e.g. 2 4 8 16 32 64)")
     args = ap.parse_args()
+    if args.scaling is not None:
+        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64))
+        return
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     print(f"BLAS pools: {blas}")
 

@@ -1,7 +1,7 @@
-"""The experimental numba plate kernel (src/ancflex/elements/_plate_compiled.py) against numpy.
+"""The numba plate kernels (src/ancflex/elements/_plate_compiled.py) against numpy: the first
+experiment (CompiledPlateKernel) and the adopted one (SymmetricPlateKernel, used by Model).
 
-Skipped when numba is not installed (it is an optional, experimental dependency; CI does not
-install it).
+Skipped when numba is not installed (the model then uses the numpy kernel).
 """
 import numpy as np
 import pytest
@@ -9,8 +9,14 @@ import pytest
 pytest.importorskip("numba", reason="numba not installed: the compiled plate kernel is optional")
 
 from ancflex import Material, Model, rectangular_plate
-from ancflex.elements._plate_compiled import CompiledPlateKernel, element_coloring
+from ancflex.elements import _plate_compiled as pc
+from ancflex.elements._plate_compiled import (
+    CompiledPlateKernel,
+    SymmetricPlateKernel,
+    element_coloring,
+)
 from ancflex.elements.plate import KIND_SLOPES, NODE_CORNERS, Plate
+from ancflex.errors import InputError
 
 MAT = Material(E=1e5, rho=7810.0, nu=0.3)
 
@@ -58,23 +64,39 @@ def flat_elements(sizes, rng, amp=0.02):
     return X0, X0 + amp * rng.standard_normal(X0.shape)
 
 
-def test_non_uniform_element_sizes(rng):
+@pytest.mark.parametrize("nx, ny, quadrature", [(1, 1, 7), (3, 2, 7), (3, 2, 5), (2, 3, 3)])
+def test_symmetric_kernel_matches_numpy(rng, nx, ny, quadrature):
+    m = model(nx, ny, quadrature=quadrature)
+    g = m.groups[0]
+    ck = SymmetricPlateKernel(g.family)
+    for amp in (1e-3, 3e-2):
+        q = m.reference_coordinates() + amp * rng.standard_normal(m.ndof)
+        X = q.reshape(m.nscalar, 3)[g.scalar_conn]
+        Q0, K0 = g.family.nonlinear_force_and_tangent_blocks(X)
+        Q1, K1 = ck.force_and_tangent_blocks(X)
+        assert rel(Q1, Q0) < 1e-12
+        assert rel(K1, K0) < 1e-12
+
+
+@pytest.mark.parametrize("kernel", [CompiledPlateKernel, SymmetricPlateKernel])
+def test_non_uniform_element_sizes(rng, kernel):
     sizes = np.array([[0.1, 0.2], [0.3, 0.05], [0.1, 0.2], [0.25, 0.25], [0.3, 0.05]])
     X0, X = flat_elements(sizes, rng)
     p = Plate(X0, sizes, MAT, 0.01)
     assert len(p._tables) == 3
-    ck = CompiledPlateKernel(p)
+    ck = kernel(p)
     Q0, K0 = p.nonlinear_force_and_tangent_blocks(X)
     Q1, K1 = ck.force_and_tangent_blocks(X)
     assert rel(Q1, Q0) < 1e-12
     assert rel(K1, K0) < 1e-12
 
 
-def test_tangent_is_symmetric(rng):
+@pytest.mark.parametrize("kernel", [CompiledPlateKernel, SymmetricPlateKernel])
+def test_tangent_is_symmetric(rng, kernel):
     m = model(2, 2)
     g = m.groups[0]
     X = (m.reference_coordinates() + 0.03 * rng.standard_normal(m.ndof)).reshape(m.nscalar, 3)[g.scalar_conn]
-    _, K = CompiledPlateKernel(g.family).force_and_tangent_blocks(X)
+    _, K = kernel(g.family).force_and_tangent_blocks(X)
     K = K.transpose(0, 1, 3, 2, 4).reshape(-1, 48, 48)
     assert np.abs(K - K.transpose(0, 2, 1)).max() < 1e-13 * np.abs(K).max()
 
@@ -106,3 +128,36 @@ def test_assembly_matches_model(rng, variant):
     F1 = m._Kc_mv @ (q - m.q_ref) + Qg.ravel()
     assert rel(F1, F0) < 1e-12
     assert rel(data + m._Kc_csr_data, K0.data) < 1e-12
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_model_uses_compiled_kernel_with_same_result(rng, dense):
+    """Model.compiled_kernels (default: on when numba is installed) gives the numpy
+    assembly's force and tangent, on the dense and the CSR path."""
+    ms = []
+    for ck in (False, None):
+        m = Model(3)
+        m.add_mesh(rectangular_plate(0.3, 0.2, 3, 2), material=MAT, thickness=0.01)
+        m.dense_tangent = dense
+        m.compiled_kernels = ck
+        m.finalize()
+        ms.append(m)
+    assert ms[0].groups[0].compiled is None and ms[1].groups[0].compiled is not None
+    q = ms[0].reference_coordinates() + 0.02 * rng.standard_normal(ms[0].ndof)
+    F0, K0 = ms[0].internal_force_and_tangent(q, dense=dense)
+    F1, K1 = ms[1].internal_force_and_tangent(q, dense=dense)
+    if not dense:
+        K0, K1 = K0.toarray(), K1.toarray()
+    assert rel(F1, F0) < 1e-12
+    assert rel(K1, K0) < 1e-12
+
+
+def test_compiled_kernels_without_numba(monkeypatch):
+    monkeypatch.setattr(pc, "HAVE_NUMBA", False)
+    m = model(2, 2)                                    # default: numpy kernel, silently
+    assert m.groups[0].compiled is None
+    m = Model(3)
+    m.add_mesh(rectangular_plate(0.3, 0.2, 2, 2), material=MAT, thickness=0.01)
+    m.compiled_kernels = True
+    with pytest.raises(InputError, match="numba"):
+        m.finalize()

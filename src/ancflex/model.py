@@ -65,6 +65,8 @@ class ElementGroup:
     csr_map: np.ndarray | None = None
     dense_map: np.ndarray | None = None
     native: bool = False      # csr_map / dense_map index the family's native tangent order
+    compiled: object = None   # compiled force + tangent kernel with its slot maps, or None
+    compiled_slots: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -126,6 +128,9 @@ class Model:
         #: tangent as a dense array (small models: avoids sparse overhead per Newton iteration);
         #: None: dense up to DENSE_TANGENT_LIMIT coordinates
         self.dense_tangent: bool | None = None
+        #: use compiled (numba) element kernels where a family has one (plates): True, False,
+        #: or None = when numba is installed
+        self.compiled_kernels: bool | None = None
         self._v0: np.ndarray | None = None
         self._q0_override: np.ndarray | None = None
         self._final = False
@@ -450,12 +455,39 @@ class Model:
             for g in self.groups:
                 g.dense_map = flat[g.csr_map]
             self._Kc_dense = self._Kc.toarray()
+        self._attach_compiled_kernels()
         # matrix-vector products per Newton iteration: dense arrays are several times faster
         # than CSR for small models
         self._Kc_mv = self._Kc_dense if self._dense else self._Kc
         self._M_mv = self._M.toarray() if self._dense else self._M
         self._gravity_force = np.outer(mvec, self.gravity).ravel()
         self._final = True
+
+    def _attach_compiled_kernels(self) -> None:
+        """Give plate groups the compiled force + tangent kernel (fused with the scatter into
+        the tangent's data; see ``elements/_plate_compiled.py``) when enabled."""
+        use = self.compiled_kernels
+        if use is False:
+            return
+        from .elements import _plate_compiled as pc
+        if not pc.HAVE_NUMBA:
+            if use:
+                raise InputError("compiled_kernels=True needs numba: pip install numba")
+            return
+        from .elements.plate import Plate
+        for g in self.groups:
+            if not (isinstance(g.family, Plate) and g.native):
+                continue
+            ck = pc.SymmetricPlateKernel(g.family)
+            order = g.family.native_order()
+            block_slot = np.empty(g.csr_map.size, dtype=np.int64)
+            block_slot[order] = g.csr_map
+            ck.set_assembly(block_slot, g.scalar_conn)
+            g.compiled_slots = {"csr": ck.slot}
+            if g.dense_map is not None:
+                block_slot[order] = g.dense_map
+                g.compiled_slots["dense"] = ck.slot_map(block_slot)
+            g.compiled = ck
 
     def _refresh_gravity(self) -> None:
         self._gravity_force = np.outer(self.mass_vector_scalar, self.gravity).ravel()
@@ -533,6 +565,9 @@ class Model:
         data = self._Kc_dense.ravel().copy() if dense else self._Kc_csr_data.copy()
         for g in self.groups:
             X = self._element_coords(g, q)
+            if g.compiled is not None:
+                g.compiled.assemble(X, data, Q, g.compiled_slots["dense" if dense else "csr"])
+                continue
             if g.native:
                 Qe, Ke = g.family.nonlinear_force_and_tangent_native(X)
             else:

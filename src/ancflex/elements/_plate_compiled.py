@@ -19,7 +19,9 @@ Two assembly variants, both adding into a CSR ``data`` array through a per-eleme
 
 Import this module only when numba is installed (``HAVE_NUMBA`` says whether it is).
 
-Status: experiment, not used by ``Plate``/``Model``.  Measured (benchmarks/bench_plate_compiled.py,
+Status: ``_element``/``_kernel_*`` are the first experiment (kept for the benchmark);
+:class:`SymmetricPlateKernel` (below) is the adopted kernel: ``Model`` uses it for plate
+groups when numba is installed (``Model.compiled_kernels``).  First experiment:  Measured (benchmarks/bench_plate_compiled.py,
 numba 0.68.1, 2 shared vCPUs): assembled 1.7-2.0x faster than numpy at 16x16 ... 64x64 on one
 thread (~26-32 vs ~49 us/el), no gain from a second thread; below the 2x adoption bar.
 """
@@ -33,7 +35,7 @@ try:
 except ImportError:  # pragma: no cover - exercised when numba is absent
     HAVE_NUMBA = False
 
-__all__ = ["HAVE_NUMBA", "CompiledPlateKernel", "element_coloring"]
+__all__ = ["HAVE_NUMBA", "CompiledPlateKernel", "SymmetricPlateKernel", "element_coloring"]
 
 
 def element_coloring(conn: np.ndarray) -> list[np.ndarray]:
@@ -276,3 +278,213 @@ class CompiledPlateKernel:
         X = np.ascontiguousarray(X, dtype=float)
         _kernel_fused(X, self.grp, self.Dx, self.Dy, self.W, self.TY, self.TX, self.G0, self.cv,
                       self.colors, self.starts, self.slot, data, self.conn, Qg)
+
+
+# --------------------------------------------------------------------------------------------
+# Adopted kernel: the pair symmetries of the sum factorisation, serial, fused with the scatter
+#
+# With N_(a,alpha) = hx^alpha_ax(x) hy^alpha_ay(y) the tangent is K = K^xx + K^yy + K^xy + K^yx,
+# K^(alpha beta)_(ai)(bj) = sum_g N_(a,alpha) N_(b,beta) H^(alpha beta)_ij(g).  Three symmetries
+# cut the work of the y and x sums from ~93k to ~38k multiply-adds per element:
+#
+# * H^xx, H^yy are symmetric 3 x 3 (6 entries), and their y and x tables hy_ay hy_by,
+#   hx'_ax hx'_bx (xx) and hy'_ay hy'_by, hx_ax hx_bx (yy) are symmetric in (ay, by), (ax, bx):
+#   K^xx, K^yy have 10 x 10 x 6 distinct entries;
+# * H^yx = (H^xy)^T, so K^yx_(ai)(bj) = K^xy_(bj)(ai): only K^xy is summed.
+# --------------------------------------------------------------------------------------------
+
+def _sym_tables(plate):
+    """Per element-size group: y tables (gy, 10 | 16) and x tables (gx, 10 | 16)."""
+    from ._hermite import gauss_legendre, hermite
+    pairs = [(a, b) for a in range(4) for b in range(a, 4)]
+    nt = len(plate._tables)
+    n = plate.quadrature
+    x, _ = gauss_legendre(n)
+    TYs = np.empty((nt, n, 10))
+    TYd = np.empty((nt, n, 10))
+    TYm = np.empty((nt, n, 16))
+    TXs = np.empty((nt, n, 10))
+    TXd = np.empty((nt, n, 10))
+    TXm = np.empty((nt, n, 16))
+    for k, (a, b) in enumerate(plate._sizes):
+        Hx, Hx_x, _ = hermite(x, a)
+        Hy, Hy_y, _ = hermite(x, b)
+        for s, (p, r) in enumerate(pairs):
+            TYs[k, :, s] = Hy[:, p] * Hy[:, r]         # xx: hy hy
+            TYd[k, :, s] = Hy_y[:, p] * Hy_y[:, r]     # yy: hy' hy'
+            TXs[k, :, s] = Hx_x[:, p] * Hx_x[:, r]     # xx: hx' hx'
+            TXd[k, :, s] = Hx[:, p] * Hx[:, r]         # yy: hx hx
+        for p in range(4):
+            for r in range(4):
+                TYm[k, :, 4 * p + r] = Hy[:, p] * Hy_y[:, r]      # xy: hy_ay hy'_by
+                TXm[k, :, 4 * p + r] = Hx_x[:, p] * Hx[:, r]      # xy: hx'_ax hx_bx
+    return TYs, TYd, TYm, TXs, TXd, TXm
+
+
+if HAVE_NUMBA:
+
+    @njit(cache=True, fastmath=False)
+    def _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Qe, L):
+        """Force ``Qe`` (16, 3) and tangent ``L`` (16, 144) of element ``e`` (layout as
+        :func:`_element`)."""
+        t = grp[e]
+        n = TYs.shape[1]
+        ng = n * n
+        c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
+        R = np.zeros((2, ng, 3))
+        for g in range(ng):
+            for a in range(16):
+                dx = Dx[t, g, a]
+                dy = Dy[t, g, a]
+                for i in range(3):
+                    R[0, g, i] += dx * X[e, a, i]
+                    R[1, g, i] += dy * X[e, a, i]
+        Hs = np.empty((ng, 6))      # xx, symmetric: 00 01 02 11 12 22
+        Hd = np.empty((ng, 6))      # yy
+        Hm = np.empty((ng, 9))      # xy
+        for a in range(16):
+            for i in range(3):
+                Qe[a, i] = 0.0
+        for g in range(ng):
+            w = W[t, g]
+            x0, x1, x2 = R[0, g, 0], R[0, g, 1], R[0, g, 2]
+            y0, y1, y2 = R[1, g, 0], R[1, g, 1], R[1, g, 2]
+            e1 = 0.5 * (x0 * x0 + x1 * x1 + x2 * x2 - G0[e, g, 0, 0])
+            e2 = 0.5 * (y0 * y0 + y1 * y1 + y2 * y2 - G0[e, g, 1, 1])
+            e3 = x0 * y0 + x1 * y1 + x2 * y2 - G0[e, g, 0, 1]
+            n1 = (c11 * e1 + c12 * e2) * w
+            n2 = (c12 * e1 + c22 * e2) * w
+            n3 = (c33 * e3) * w
+            for a in range(16):
+                dx = Dx[t, g, a]
+                dy = Dy[t, g, a]
+                for i in range(3):
+                    Qe[a, i] += dx * (n1 * R[0, g, i] + n3 * R[1, g, i]) + dy * (n3 * R[0, g, i] + n2 * R[1, g, i])
+            s = 0
+            for i in range(3):
+                xi = R[0, g, i] * w
+                yi = R[1, g, i] * w
+                for j in range(3):
+                    xj = R[0, g, j]
+                    yj = R[1, g, j]
+                    Hm[g, 3 * i + j] = c12 * xi * yj + c33 * yi * xj
+                    if j >= i:
+                        Hs[g, s] = c11 * xi * xj + c33 * yi * yj
+                        Hd[g, s] = c33 * xi * xj + c22 * yi * yj
+                        s += 1
+            Hs[g, 0] += n1
+            Hs[g, 3] += n1
+            Hs[g, 5] += n1
+            Hd[g, 0] += n2
+            Hd[g, 3] += n2
+            Hd[g, 5] += n2
+            Hm[g, 0] += n3
+            Hm[g, 4] += n3
+            Hm[g, 8] += n3
+        # y sums: Z*[gx, s, k] (s: ij, k: (ay by))
+        Zs = np.zeros((n, 6, 10))
+        Zd = np.zeros((n, 6, 10))
+        Zm = np.zeros((n, 9, 16))
+        for gx in range(n):
+            for gy in range(n):
+                g = gx * n + gy
+                for s in range(6):
+                    hs = Hs[g, s]
+                    hd = Hd[g, s]
+                    for k in range(10):
+                        Zs[gx, s, k] += hs * TYs[t, gy, k]
+                        Zd[gx, s, k] += hd * TYd[t, gy, k]
+                for s in range(9):
+                    hm = Hm[g, s]
+                    for k in range(16):
+                        Zm[gx, s, k] += hm * TYm[t, gy, k]
+        # x sums: K*[kx, s, ky]
+        Ks = np.zeros((10, 6, 10))
+        Km = np.zeros((16, 9, 16))
+        for gx in range(n):
+            for kx in range(10):
+                cs = TXs[t, gx, kx]
+                cd = TXd[t, gx, kx]
+                for s in range(6):
+                    for k in range(10):
+                        Ks[kx, s, k] += cs * Zs[gx, s, k] + cd * Zd[gx, s, k]
+            for kx in range(16):
+                cm = TXm[t, gx, kx]
+                for s in range(9):
+                    for k in range(16):
+                        Km[kx, s, k] += cm * Zm[gx, s, k]
+        # L[(ax bx), (i j), (ay by)] = K^xx+yy + K^xy(a, b) + K^xy(b, a)^T
+        for ax in range(4):
+            for bx in range(4):
+                row = 4 * ax + bx
+                rowt = 4 * bx + ax
+                sx = sym4[ax, bx]
+                for i in range(3):
+                    for j in range(3):
+                        lo, hi = min(i, j), max(i, j)
+                        sij = 3 * lo - (lo * (lo - 1)) // 2 + hi - lo      # 00 01 02 11 12 22
+                        o = (3 * i + j) * 16
+                        ot = 3 * j + i
+                        for ay in range(4):
+                            for by in range(4):
+                                L[row, o + 4 * ay + by] = (Ks[sx, sij, sym4[ay, by]]
+                                                           + Km[row, 3 * i + j, 4 * ay + by]
+                                                           + Km[rowt, ot, 4 * by + ay])
+
+    @njit(cache=True, fastmath=False)
+    def _assemble_sym(X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, slot,
+                      data, conn, Qg):
+        """Serial: every element's force into ``Qg`` and tangent into the CSR ``data``."""
+        Qe = np.empty((16, 3))
+        L = np.empty((16, 144))
+        for e in range(X.shape[0]):
+            _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Qe, L)
+            for r in range(16):
+                for k in range(144):
+                    data[slot[e, r * 144 + k]] += L[r, k]
+            for a in range(16):
+                s = conn[e, a]
+                for i in range(3):
+                    Qg[s, i] += Qe[a, i]
+
+    @njit(cache=True, fastmath=False)
+    def _kernel_sym(X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Q, K):
+        for e in range(X.shape[0]):
+            _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Q[e], K[e])
+
+
+class SymmetricPlateKernel(CompiledPlateKernel):
+    """The adopted compiled kernel (see the comment above ``_sym_tables``): serial, fused
+    with the scatter into the CSR data of the model's tangent."""
+
+    def __init__(self, plate):
+        super().__init__(plate)
+        self.sym_tables = _sym_tables(plate)
+        s = np.empty((4, 4), dtype=np.int64)
+        k = 0
+        for a in range(4):
+            for b in range(a, 4):
+                s[a, b] = s[b, a] = k
+                k += 1
+        self.sym4 = s
+
+    def force_and_local_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.ascontiguousarray(X, dtype=float)
+        Q = np.empty((self.nel, 16, 3))
+        K = np.empty((self.nel, 16, 144))
+        _kernel_sym(X, self.grp, self.Dx, self.Dy, self.W, *self.sym_tables, self.G0, self.cv,
+                    self.sym4, Q, K)
+        return Q, K.reshape(self.nel, 2304)
+
+    def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
+        self.slot = self.slot_map(block_slot)
+        self.conn = np.ascontiguousarray(conn, dtype=np.int64)
+
+    def assemble(self, X: np.ndarray, data: np.ndarray, Qg: np.ndarray,
+                 slot: np.ndarray | None = None) -> None:
+        """Adds every element's tangent into ``data`` at ``slot`` (default: the one of
+        :meth:`set_assembly`; shape (nel, 2304), from :meth:`slot_map`) and its force into
+        ``Qg`` (nscalar, 3)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        _assemble_sym(X, self.grp, self.Dx, self.Dy, self.W, *self.sym_tables, self.G0, self.cv,
+                      self.sym4, self.slot if slot is None else slot, data, self.conn, Qg)

@@ -498,10 +498,16 @@ class Integrator:
             return np.asarray(self._mass_solver.solve(f)).reshape(-1), np.zeros(0)
         Cq = self.system.constraint_jacobian(t, q)
         zeta = self.constraint_acceleration_terms(t, q, v)
-        A = saddle_matrix(self.M, Cq, self.linear_solver)
-        sol = LinearSolver(A, self.linear_solver,
-                           what="acceleration system [M C_q^T; C_q 0]").solve(
-            np.concatenate([f, -zeta]))
+        if self.linear_solver == "sparse" and getattr(self, "eliminate_fixed", False):
+            # fixed coordinates eliminated, Cholesky of M on the rest (ancflex.solvers._sparse)
+            if getattr(self, "_accel_solver", None) is None:
+                from ..solvers._sparse import SparseIterationSolver
+                self._accel_solver = SparseIterationSolver("acceleration system [M C_q^T; C_q 0]")
+            lin = self._accel_solver.factor([(self.M, 1.0)], Cq)
+        else:
+            lin = LinearSolver(saddle_matrix(self.M, Cq, self.linear_solver), self.linear_solver,
+                               what="acceleration system [M C_q^T; C_q 0]")
+        sol = lin.solve(np.concatenate([f, -zeta]))
         return sol[: self.ndof].copy(), sol[self.ndof:].copy()
 
     def method_metadata(self) -> dict:

@@ -117,6 +117,8 @@ class _Pattern:
         self.nnz = keys.size
         self.term_patterns = [(A.indptr.copy(), A.indices.copy()) for A in mats]
         self.term_maps = [np.searchsorted(keys, k) for k in tkeys]
+        # a term on the whole union pattern (usually the tangent) is added without indexing
+        self.term_full = [pos.size == keys.size for pos in self.term_maps]
         dk = np.arange(n, dtype=np.int64) * (n + 1)
         pos = np.searchsorted(keys, dk)
         pos = np.minimum(pos, keys.size - 1)
@@ -136,13 +138,19 @@ class _Pattern:
         return True
 
     def sum(self, mats, coefs) -> np.ndarray:
-        data = np.zeros(self.nnz)
-        for A, c, pos in zip(mats, coefs, self.term_maps):
-            if c == 1.0:
-                data[pos] += A.data
+        data = None
+        for i in sorted(range(len(mats)), key=lambda i: not self.term_full[i]):
+            A, c, pos = mats[i], coefs[i], self.term_maps[i]
+            if data is None and self.term_full[i]:
+                data = c * A.data                   # a fresh array
+                continue
+            if data is None:
+                data = np.zeros(self.nnz)
+            if self.term_full[i]:
+                data += c * A.data
             else:
                 data[pos] += c * A.data
-        return data
+        return data if data is not None else np.zeros(self.nnz)
 
     def csr(self, data):
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
