@@ -294,12 +294,17 @@ class CompiledPlateKernel:
 # --------------------------------------------------------------------------------------------
 
 def _sym_tables(plate):
-    """Per element-size group: y tables (gy, 10 | 16) and x tables (gx, 10 | 16)."""
+    """Per element-size group ``t``: transposed shape-derivative tables ``DxT, DyT`` (t, 16,
+    ng), weights, y tables (t, gy, 10 | 16) and x tables (t, gx, 10 | 16) of the pairs."""
     from ._hermite import gauss_legendre, hermite
     pairs = [(a, b) for a in range(4) for b in range(a, 4)]
     nt = len(plate._tables)
     n = plate.quadrature
     x, _ = gauss_legendre(n)
+    ng = n * n
+    DxT = np.empty((nt, 16, ng))
+    DyT = np.empty((nt, 16, ng))
+    W = np.empty((nt, ng))
     TYs = np.empty((nt, n, 10))
     TYd = np.empty((nt, n, 10))
     TYm = np.empty((nt, n, 16))
@@ -307,6 +312,10 @@ def _sym_tables(plate):
     TXd = np.empty((nt, n, 10))
     TXm = np.empty((nt, n, 16))
     for k, (a, b) in enumerate(plate._sizes):
+        T = plate._tables[k]
+        DxT[k] = T.Dn2[:ng].T
+        DyT[k] = T.Dn2[ng:].T
+        W[k] = T.W
         Hx, Hx_x, _ = hermite(x, a)
         Hy, Hy_y, _ = hermite(x, b)
         for s, (p, r) in enumerate(pairs):
@@ -318,59 +327,89 @@ def _sym_tables(plate):
             for r in range(4):
                 TYm[k, :, 4 * p + r] = Hy[:, p] * Hy_y[:, r]      # xy: hy_ay hy'_by
                 TXm[k, :, 4 * p + r] = Hx_x[:, p] * Hx[:, r]      # xy: hx'_ax hx_bx
-    return TYs, TYd, TYm, TXs, TXd, TXm
+    return (np.ascontiguousarray(DxT), np.ascontiguousarray(DyT), W,
+            TYs, TYd, TYm, TXs, TXd, TXm)
+
+
+def _combine_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every local entry ``o = (ax bx) * 144 + (3 i + j) * 16 + (ay by)`` (the layout of
+    :func:`local_to_block_index`): its index in ``Ks`` (10, 6, 10) and the two in ``Km``
+    (16, 9, 16) whose sum is the tangent: ``K^xx+yy(a, b) + K^xy(a, b) + K^xy(b, a)^T``."""
+    sym4 = np.empty((4, 4), dtype=np.int64)
+    k = 0
+    for a in range(4):
+        for b in range(a, 4):
+            sym4[a, b] = sym4[b, a] = k
+            k += 1
+    sym3 = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
+    i_s = np.empty(2304, dtype=np.int64)
+    i_m = np.empty(2304, dtype=np.int64)
+    i_t = np.empty(2304, dtype=np.int64)
+    for ax in range(4):
+        for bx in range(4):
+            for i in range(3):
+                for j in range(3):
+                    for ay in range(4):
+                        for by in range(4):
+                            o = (4 * ax + bx) * 144 + (3 * i + j) * 16 + 4 * ay + by
+                            i_s[o] = (sym4[ax, bx] * 6 + sym3[i, j]) * 10 + sym4[ay, by]
+                            i_m[o] = ((4 * ax + bx) * 9 + 3 * i + j) * 16 + 4 * ay + by
+                            i_t[o] = ((4 * bx + ax) * 9 + 3 * j + i) * 16 + 4 * by + ay
+    return i_s, i_m, i_t
 
 
 if HAVE_NUMBA:
 
-    @njit(cache=True, fastmath=False)
-    def _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Qe, L):
-        """Force ``Qe`` (16, 3) and tangent ``L`` (16, 144) of element ``e`` (layout as
-        :func:`_element`)."""
+    # reassociation lets LLVM vectorise the sums over Gauss points; no 'nnan'/'ninf', so
+    # NaN and inf still propagate to the integrator's finiteness checks
+    _FM = {"reassoc", "contract"}
+
+    @njit(cache=True, fastmath=_FM)
+    def _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km):
+        """Force ``Qe`` (16, 3) and the tangent parts ``Ks`` (600: K^xx + K^yy over the
+        symmetric index pairs) and ``Km`` (2304: K^xy) of element ``e``."""
         t = grp[e]
         n = TYs.shape[1]
         ng = n * n
         c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
-        R = np.zeros((2, ng, 3))
-        for g in range(ng):
-            for a in range(16):
-                dx = Dx[t, g, a]
-                dy = Dy[t, g, a]
-                for i in range(3):
-                    R[0, g, i] += dx * X[e, a, i]
-                    R[1, g, i] += dy * X[e, a, i]
+        Rx = np.zeros((3, ng))
+        Ry = np.zeros((3, ng))
+        for a in range(16):
+            for i in range(3):
+                xa = X[e, a, i]
+                for g in range(ng):
+                    Rx[i, g] += xa * DxT[t, a, g]
+                    Ry[i, g] += xa * DyT[t, a, g]
+        Px = np.empty((3, ng))
+        Py = np.empty((3, ng))
         Hs = np.empty((ng, 6))      # xx, symmetric: 00 01 02 11 12 22
         Hd = np.empty((ng, 6))      # yy
         Hm = np.empty((ng, 9))      # xy
-        for a in range(16):
-            for i in range(3):
-                Qe[a, i] = 0.0
         for g in range(ng):
             w = W[t, g]
-            x0, x1, x2 = R[0, g, 0], R[0, g, 1], R[0, g, 2]
-            y0, y1, y2 = R[1, g, 0], R[1, g, 1], R[1, g, 2]
+            x0, x1, x2 = Rx[0, g], Rx[1, g], Rx[2, g]
+            y0, y1, y2 = Ry[0, g], Ry[1, g], Ry[2, g]
             e1 = 0.5 * (x0 * x0 + x1 * x1 + x2 * x2 - G0[e, g, 0, 0])
             e2 = 0.5 * (y0 * y0 + y1 * y1 + y2 * y2 - G0[e, g, 1, 1])
             e3 = x0 * y0 + x1 * y1 + x2 * y2 - G0[e, g, 0, 1]
             n1 = (c11 * e1 + c12 * e2) * w
             n2 = (c12 * e1 + c22 * e2) * w
             n3 = (c33 * e3) * w
-            for a in range(16):
-                dx = Dx[t, g, a]
-                dy = Dy[t, g, a]
-                for i in range(3):
-                    Qe[a, i] += dx * (n1 * R[0, g, i] + n3 * R[1, g, i]) + dy * (n3 * R[0, g, i] + n2 * R[1, g, i])
             s = 0
             for i in range(3):
-                xi = R[0, g, i] * w
-                yi = R[1, g, i] * w
+                xi = Rx[i, g]
+                yi = Ry[i, g]
+                Px[i, g] = n1 * xi + n3 * yi
+                Py[i, g] = n3 * xi + n2 * yi
+                xw = xi * w
+                yw = yi * w
                 for j in range(3):
-                    xj = R[0, g, j]
-                    yj = R[1, g, j]
-                    Hm[g, 3 * i + j] = c12 * xi * yj + c33 * yi * xj
+                    xj = Rx[j, g]
+                    yj = Ry[j, g]
+                    Hm[g, 3 * i + j] = c12 * xw * yj + c33 * yw * xj
                     if j >= i:
-                        Hs[g, s] = c11 * xi * xj + c33 * yi * yj
-                        Hd[g, s] = c33 * xi * xj + c22 * yi * yj
+                        Hs[g, s] = c11 * xw * xj + c33 * yw * yj
+                        Hd[g, s] = c33 * xw * xj + c22 * yw * yj
                         s += 1
             Hs[g, 0] += n1
             Hs[g, 3] += n1
@@ -381,10 +420,16 @@ if HAVE_NUMBA:
             Hm[g, 0] += n3
             Hm[g, 4] += n3
             Hm[g, 8] += n3
+        for a in range(16):
+            for i in range(3):
+                acc = 0.0
+                for g in range(ng):
+                    acc += DxT[t, a, g] * Px[i, g] + DyT[t, a, g] * Py[i, g]
+                Qe[a, i] = acc
         # y sums: Z*[gx, s, k] (s: ij, k: (ay by))
-        Zs = np.zeros((n, 6, 10))
-        Zd = np.zeros((n, 6, 10))
-        Zm = np.zeros((n, 9, 16))
+        Zs = np.zeros((n, 60))
+        Zd = np.zeros((n, 60))
+        Zm = np.zeros((n, 144))
         for gx in range(n):
             for gy in range(n):
                 g = gx * n + gy
@@ -392,89 +437,72 @@ if HAVE_NUMBA:
                     hs = Hs[g, s]
                     hd = Hd[g, s]
                     for k in range(10):
-                        Zs[gx, s, k] += hs * TYs[t, gy, k]
-                        Zd[gx, s, k] += hd * TYd[t, gy, k]
+                        Zs[gx, 10 * s + k] += hs * TYs[t, gy, k]
+                        Zd[gx, 10 * s + k] += hd * TYd[t, gy, k]
                 for s in range(9):
                     hm = Hm[g, s]
                     for k in range(16):
-                        Zm[gx, s, k] += hm * TYm[t, gy, k]
-        # x sums: K*[kx, s, ky]
-        Ks = np.zeros((10, 6, 10))
-        Km = np.zeros((16, 9, 16))
+                        Zm[gx, 16 * s + k] += hm * TYm[t, gy, k]
+        # x sums: Ks[kx, s, ky], Km[kx, s, ky]
+        for r in range(600):
+            Ks[r] = 0.0
+        for r in range(2304):
+            Km[r] = 0.0
         for gx in range(n):
             for kx in range(10):
                 cs = TXs[t, gx, kx]
                 cd = TXd[t, gx, kx]
-                for s in range(6):
-                    for k in range(10):
-                        Ks[kx, s, k] += cs * Zs[gx, s, k] + cd * Zd[gx, s, k]
+                o = 60 * kx
+                for r in range(60):
+                    Ks[o + r] += cs * Zs[gx, r] + cd * Zd[gx, r]
             for kx in range(16):
                 cm = TXm[t, gx, kx]
-                for s in range(9):
-                    for k in range(16):
-                        Km[kx, s, k] += cm * Zm[gx, s, k]
-        # L[(ax bx), (i j), (ay by)] = K^xx+yy + K^xy(a, b) + K^xy(b, a)^T
-        for ax in range(4):
-            for bx in range(4):
-                row = 4 * ax + bx
-                rowt = 4 * bx + ax
-                sx = sym4[ax, bx]
-                for i in range(3):
-                    for j in range(3):
-                        lo, hi = min(i, j), max(i, j)
-                        sij = 3 * lo - (lo * (lo - 1)) // 2 + hi - lo      # 00 01 02 11 12 22
-                        o = (3 * i + j) * 16
-                        ot = 3 * j + i
-                        for ay in range(4):
-                            for by in range(4):
-                                L[row, o + 4 * ay + by] = (Ks[sx, sij, sym4[ay, by]]
-                                                           + Km[row, 3 * i + j, 4 * ay + by]
-                                                           + Km[rowt, ot, 4 * by + ay])
+                o = 144 * kx
+                for r in range(144):
+                    Km[o + r] += cm * Zm[gx, r]
 
-    @njit(cache=True, fastmath=False)
-    def _assemble_sym(X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, slot,
-                      data, conn, Qg):
-        """Serial: every element's force into ``Qg`` and tangent into the CSR ``data``."""
+    @njit(cache=True, fastmath=_FM)
+    def _assemble_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
+                      slot, data, conn, Qg):
+        """Serial: every element's force into ``Qg`` and tangent into ``data`` at ``slot``."""
         Qe = np.empty((16, 3))
-        L = np.empty((16, 144))
+        Ks = np.empty(600)
+        Km = np.empty(2304)
         for e in range(X.shape[0]):
-            _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Qe, L)
-            for r in range(16):
-                for k in range(144):
-                    data[slot[e, r * 144 + k]] += L[r, k]
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km)
+            for o in range(2304):
+                data[slot[e, o]] += Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
             for a in range(16):
                 s = conn[e, a]
                 for i in range(3):
                     Qg[s, i] += Qe[a, i]
 
-    @njit(cache=True, fastmath=False)
-    def _kernel_sym(X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Q, K):
+    @njit(cache=True, fastmath=_FM)
+    def _kernel_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
+                    Q, K):
+        Ks = np.empty(600)
+        Km = np.empty(2304)
         for e in range(X.shape[0]):
-            _element_sym(e, X, grp, Dx, Dy, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, sym4, Q[e], K[e])
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Q[e], Ks, Km)
+            for o in range(2304):
+                K[e, o] = Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
 
 
 class SymmetricPlateKernel(CompiledPlateKernel):
     """The adopted compiled kernel (see the comment above ``_sym_tables``): serial, fused
-    with the scatter into the CSR data of the model's tangent."""
+    with the scatter into the data of the model's tangent."""
 
     def __init__(self, plate):
         super().__init__(plate)
         self.sym_tables = _sym_tables(plate)
-        s = np.empty((4, 4), dtype=np.int64)
-        k = 0
-        for a in range(4):
-            for b in range(a, 4):
-                s[a, b] = s[b, a] = k
-                k += 1
-        self.sym4 = s
+        self.maps = _combine_maps()
 
     def force_and_local_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.ascontiguousarray(X, dtype=float)
         Q = np.empty((self.nel, 16, 3))
-        K = np.empty((self.nel, 16, 144))
-        _kernel_sym(X, self.grp, self.Dx, self.Dy, self.W, *self.sym_tables, self.G0, self.cv,
-                    self.sym4, Q, K)
-        return Q, K.reshape(self.nel, 2304)
+        K = np.empty((self.nel, 2304))
+        _kernel_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps, Q, K)
+        return Q, K
 
     def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
         self.slot = self.slot_map(block_slot)
@@ -486,5 +514,5 @@ class SymmetricPlateKernel(CompiledPlateKernel):
         :meth:`set_assembly`; shape (nel, 2304), from :meth:`slot_map`) and its force into
         ``Qg`` (nscalar, 3)."""
         X = np.ascontiguousarray(X, dtype=float)
-        _assemble_sym(X, self.grp, self.Dx, self.Dy, self.W, *self.sym_tables, self.G0, self.cv,
-                      self.sym4, self.slot if slot is None else slot, data, self.conn, Qg)
+        _assemble_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps,
+                      self.slot if slot is None else slot, data, self.conn, Qg)
