@@ -2,18 +2,24 @@
 
 * the seed's 2 x 2 plate (108 coordinates) over the full second: faster than real time?
 * a mesh series n x n, n = 2, 4, 8, 16, 32 (108 ... 13068 coordinates): cost per step on the
-  sparse path (SuperLU) and per element;
+  sparse path and per element (``simulate``, set-up included);
 * BLAS threads (threadpoolctl): 1 thread against the library default;
 * full against modified Newton;
-* a breakdown of one run: element kernels (``Q_nl``, ``K_t``), tangent assembly, the
-  iteration matrix (``M + s K`` plus the saddle block), the LU factorisation, the solves,
-  and the rest (Python bookkeeping of the integrator).
+* a breakdown of runs: kernels + tangent assembly, the iteration matrix (pattern sum,
+  elimination of the pinned coordinates, CHOLMOD), the solves, and the rest;
+* SuperLU orderings on the saddle-point matrix (the path before the elimination).
+
+``--scaling [n ...]`` prints only the steady per-step series (2 warm-up steps, then
+``STEADY_STEPS[n]`` timed steps; set-up reported apart) for the old path (SuperLU on the
+saddle system, up to 32 x 32) and the new one (pins eliminated, CHOLMOD; full and modified
+Newton) side by side, with the ratio to the previous mesh and the growth per doubling of the
+coordinates (``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear).
 
 Run::
 
-    .venv/bin/python benchmarks/bench_dynamics.py            # everything (~2 min)
-    .venv/bin/python benchmarks/bench_dynamics.py --quick    # n = 2, 4, 8, 16 only
-"""
+    .venv/bin/python benchmarks/bench_dynamics.py                     # everything (~3 min)
+    .venv/bin/python benchmarks/bench_dynamics.py --quick             # n = 2, 4, 8, 16 only
+    .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~5 min
 from __future__ import annotations
 
 import argparse
@@ -90,36 +96,31 @@ class Timers:
             setattr(owner, attr, fn)
 
 
-def breakdown(n: int, steps: int, h: float = 1e-3) -> None:
+def breakdown(n: int, steps: int, h: float = 1e-3, **kw) -> None:
+    from ancflex.solvers import _sparse
     m = falling_plate(n)
     tm = Timers()
-    fam = type(m.groups[0].family)
-    tm.wrap(fam, "nonlinear_force_and_tangent_blocks", "element kernels: Q_nl + K_t")
-    tm.wrap(fam, "nonlinear_force", "element kernels: Q_nl only")
     tm.wrap(m, "internal_force_and_tangent", "kernels + tangent assembly")
     tm.wrap(m, "force", "force f(t, q, v) (incl. kernels)")
+    tm.wrap(_sparse.SparseIterationSolver, "factor", "iteration matrix: sum + eliminate + factor")
+    tm.wrap(_sparse.EliminatedFactor, "_factor_cholmod", "  of which CHOLMOD (values + numeric)")
+    tm.wrap(_sparse.EliminatedFactor, "solve", "eliminated solves")
     tm.wrap(ga_mod, "saddle_matrix", "iteration matrix: saddle block")
     tm.wrap(nw_mod.LinearSolver, "__init__", "LU factorisation")
     tm.wrap(nw_mod.LinearSolver, "solve", "LU solves")
-    tm.wrap(ga_mod.GeneralizedAlpha, "_build", "_build (tangents + matrix + LU)")
+    tm.wrap(ga_mod.GeneralizedAlpha, "_build", "_build (tangents + matrix + factor)")
     t0 = time.perf_counter()
-    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False)
+    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False, **kw)
     wall = time.perf_counter() - t0
     tm.restore()
     st = sol.stats
-    print(f"\nbreakdown, {n} x {n} plate ({m.ndof} coordinates), {st['n_steps']} steps, "
-          f"{st['n_newton']} Newton iterations, {st['n_factorizations']} factorisations, "
-          f"wall {wall:.3f} s = {1e3 * wall / st['n_steps']:.3f} ms/step")
+    print(f"\nbreakdown, {n} x {n} plate ({m.ndof} coordinates), {kw or 'defaults'}, "
+          f"{st['n_steps']} steps, {st['n_newton']} Newton iterations, "
+          f"{st['n_factorizations']} factorisations, wall {wall:.3f} s "
+          f"= {1e3 * wall / st['n_steps']:.3f} ms/step (incl. set-up)")
     for label in tm.t:
-        print(f"  {label:38s} {tm.t[label]:8.3f} s  {100 * tm.t[label] / wall:5.1f} %  "
-              f"({tm.n[label]} calls, {1e6 * tm.t[label] / max(tm.n[label], 1):8.1f} us each)")
-    kern = tm.t["element kernels: Q_nl + K_t"] + tm.t["element kernels: Q_nl only"]
-    assem = tm.t["kernels + tangent assembly"] - tm.t["element kernels: Q_nl + K_t"]
-    lu = tm.t["LU factorisation"] + tm.t["LU solves"]
-    rest = wall - kern - assem - lu - tm.t["iteration matrix: saddle block"]
-    print(f"  => kernels {100 * kern / wall:.0f} %, tangent assembly {100 * assem / wall:.0f} %, "
-          f"LU {100 * lu / wall:.0f} %, saddle matrix {100 * tm.t['iteration matrix: saddle block'] / wall:.0f} %,"
-          f" rest (sparse-matrix sums, residuals, bookkeeping) {100 * rest / wall:.0f} %")
+        print(f"  {label:44s} {tm.t[label]:8.3f} s  {100 * tm.t[label] / wall:5.1f} %  "
+              f"({tm.n[label]} calls, {1e6 * tm.t[label] / max(tm.n[label], 1):9.1f} us each)")
 
 
 def steady(n: int, steps: int, warm: int = 2, h: float = 1e-3, **kw) -> dict:
@@ -212,7 +213,7 @@ def main() -> None:
               f"default threads {1e3 * allt:8.2f}  (ratio {allt / one:.2f})")
 
     # 3. the mesh series on the sparse path
-    print("\nmesh series, sparse path (SuperLU), h = 1e-3, full Newton:")
+    print("\nmesh series, sparse path, h = 1e-3, full Newton (set-up included):")
     print(f"{'mesh':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'Newton/step':>11} "
           f"{'ms/step':>9} {'us/element/step':>15} {'ratio to previous':>17}")
     prev = None
@@ -233,6 +234,7 @@ def main() -> None:
     # 4. where the time goes
     breakdown(2, 200)
     breakdown(16, 10)
+    breakdown(16, 10, linear_solver="sparse", newton="modified")
 
     # 5. the sparse LU: SuperLU's default column ordering against its symmetric mode
     lu_orderings((16,) if args.quick else (16, 32))
