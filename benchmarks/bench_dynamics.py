@@ -20,6 +20,7 @@ Run::
     .venv/bin/python benchmarks/bench_dynamics.py                     # everything (~3 min)
     .venv/bin/python benchmarks/bench_dynamics.py --quick             # n = 2, 4, 8, 16 only
     .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~5 min
+"""
 from __future__ import annotations
 
 import argparse

@@ -150,6 +150,7 @@ def test_model_uses_compiled_kernel_with_same_result(rng, dense):
         K0, K1 = K0.toarray(), K1.toarray()
     assert rel(F1, F0) < 1e-12
     assert rel(K1, K0) < 1e-12
+    assert rel(ms[1].internal_force(q), ms[0].internal_force(q)) < 1e-12   # force only
 
 
 def test_compiled_kernels_without_numba(monkeypatch):

@@ -522,6 +522,9 @@ class Model:
         self.finalize()
         out = np.zeros((self.nscalar, self.dim))
         for g in self.groups:
+            if g.compiled is not None:
+                g.compiled.add_force(self._element_coords(g, q), out)
+                continue
             Qe = g.family.nonlinear_force(self._element_coords(g, q))
             for i in range(self.dim):
                 out[:, i] += np.bincount(g.scalar_conn.ravel(), Qe[..., i].ravel(), minlength=self.nscalar)

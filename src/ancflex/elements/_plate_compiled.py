@@ -488,6 +488,47 @@ if HAVE_NUMBA:
                 K[e, o] = Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
 
 
+    @njit(cache=True, fastmath=_FM)
+    def _force_sym(X, grp, DxT, DyT, W, G0, cv, conn, Qg):
+        """Serial: every element's membrane force ``Q_eps`` into ``Qg`` (nscalar, 3)."""
+        ng = DxT.shape[2]
+        c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
+        Rx = np.empty((3, ng))
+        Ry = np.empty((3, ng))
+        Px = np.empty((3, ng))
+        Py = np.empty((3, ng))
+        for e in range(X.shape[0]):
+            t = grp[e]
+            Rx[:] = 0.0
+            Ry[:] = 0.0
+            for a in range(16):
+                for i in range(3):
+                    xa = X[e, a, i]
+                    for g in range(ng):
+                        Rx[i, g] += xa * DxT[t, a, g]
+                        Ry[i, g] += xa * DyT[t, a, g]
+            for g in range(ng):
+                w = W[t, g]
+                x0, x1, x2 = Rx[0, g], Rx[1, g], Rx[2, g]
+                y0, y1, y2 = Ry[0, g], Ry[1, g], Ry[2, g]
+                e1 = 0.5 * (x0 * x0 + x1 * x1 + x2 * x2 - G0[e, g, 0, 0])
+                e2 = 0.5 * (y0 * y0 + y1 * y1 + y2 * y2 - G0[e, g, 1, 1])
+                e3 = x0 * y0 + x1 * y1 + x2 * y2 - G0[e, g, 0, 1]
+                n1 = (c11 * e1 + c12 * e2) * w
+                n2 = (c12 * e1 + c22 * e2) * w
+                n3 = (c33 * e3) * w
+                for i in range(3):
+                    Px[i, g] = n1 * Rx[i, g] + n3 * Ry[i, g]
+                    Py[i, g] = n3 * Rx[i, g] + n2 * Ry[i, g]
+            for a in range(16):
+                c = conn[e, a]
+                for i in range(3):
+                    acc = 0.0
+                    for g in range(ng):
+                        acc += DxT[t, a, g] * Px[i, g] + DyT[t, a, g] * Py[i, g]
+                    Qg[c, i] += acc
+
+
 class SymmetricPlateKernel(CompiledPlateKernel):
     """The adopted compiled kernel (see the comment above ``_sym_tables``): serial, fused
     with the scatter into the data of the model's tangent."""
@@ -516,3 +557,10 @@ class SymmetricPlateKernel(CompiledPlateKernel):
         X = np.ascontiguousarray(X, dtype=float)
         _assemble_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps,
                       self.slot if slot is None else slot, data, self.conn, Qg)
+
+    def add_force(self, X: np.ndarray, Qg: np.ndarray) -> None:
+        """Adds every element's membrane force into ``Qg`` (nscalar, 3) (needs
+        :meth:`set_assembly` for the connectivity)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        DxT, DyT, W = self.sym_tables[:3]
+        _force_sym(X, self.grp, DxT, DyT, W, self.G0, self.cv, self.conn, Qg)
