@@ -18,7 +18,9 @@ twice to see the cached second-process time.
 Result (numba 0.68.1, 2 vCPUs shared with other jobs, load ~4): 1 thread, assembled, the
 numba kernel is 1.7-2.0x faster than numpy at 16x16 ... 64x64 (~26-32 vs ~49 us/el); 2
 threads do not help on that machine; cold compile ~9.5 s, cached ~0.3 s.  Below the ~2x bar
-and far from the 5 us goal, so it is not wired into Plate/Model (experiment only).
+and far from the 5 us goal, so it was not wired into Plate/Model.  The kernel the model now
+uses is ``SymmetricPlateKernel`` (same module; pair symmetries, serial, fused scatter):
+``benchmarks/bench_plate_kernels.py`` compares it with numpy.
 """
 from __future__ import annotations
 
