@@ -10,7 +10,7 @@
 * SuperLU orderings on the saddle-point matrix (the path before the elimination).
 
 ``--scaling [n ...]`` prints only the steady per-step series (2 warm-up steps, then
-``STEADY_STEPS[n]`` timed steps; set-up reported apart) for the old path (SuperLU on the
+``STEADY_STEPS[n]`` timed steps, 3x as many with modified Newton; set-up reported apart) for the old path (SuperLU on the
 saddle system, up to 32 x 32) and the new one (pins eliminated, CHOLMOD; full and modified
 Newton) side by side, with the ratio to the previous mesh and the growth per doubling of the
 coordinates (``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear).
@@ -165,7 +165,9 @@ def scaling_series(sizes, old_up_to: int = 32) -> None:
         cases += [("eliminated, full Newton", {}),
                   ("eliminated, modified Newton", dict(newton="modified"))]
         for label, kw in cases:
-            r = steady(n, STEADY_STEPS[n], **kw)
+            # modified Newton refreshes every few steps: time more steps to average that in
+            steps = STEADY_STEPS[n] * (3 if kw.get("newton") == "modified" else 1)
+            r = steady(n, steps, **kw)
             name = f"{label} [{r['backend']}]"
             grow = per_d = ""
             if label in prev:
