@@ -116,7 +116,9 @@ class _Pattern:
         self.keys = keys
         self.nnz = keys.size
         self.term_patterns = [(A.indptr.copy(), A.indices.copy()) for A in mats]
-        self.term_maps = [np.searchsorted(keys, k) for k in tkeys]
+        # (the union contains every term: a term of the union's size is the union)
+        self.term_maps = [np.arange(keys.size) if k.size == keys.size else np.searchsorted(keys, k)
+                          for k in tkeys]
         # a term on the whole union pattern (usually the tangent) is added without indexing
         self.term_full = [pos.size == keys.size for pos in self.term_maps]
         dk = np.arange(n, dtype=np.int64) * (n + 1)
@@ -126,6 +128,9 @@ class _Pattern:
         # transpose permutation: data of A^T in A's pattern
         self.tperm = np.searchsorted(keys, (keys % n) * n + keys // n)
         self.struct_symmetric = True
+        self.strict_lower = np.flatnonzero(keys // n > keys % n)
+        self.mirror_of_lower = self.tperm[self.strict_lower]
+        self.diag_present = self.diag_pos[self.diag_pos >= 0]
         self.elim = {}      # fixed-coordinate set (bytes) -> _Elimination
 
     def matches(self, mats) -> bool:
@@ -296,8 +301,16 @@ class EliminatedFactor:
         owner.backend_used = self.backend
 
     def _is_symmetric(self, data) -> bool:
-        amax = float(np.max(np.abs(data))) if data.size else 0.0
-        return float(np.max(np.abs(data - data[self.P.tperm]))) <= SYMMETRY_RTOL * amax
+        """``max |A_ij - A_ji| <= SYMMETRY_RTOL max |A|`` over the strict lower triangle
+        (``max |A|`` taken over the lower triangle and the diagonal: equal to the whole
+        matrix's when symmetric, smaller otherwise, so the test errs towards LU)."""
+        P = self.P
+        if P.strict_lower.size == 0:
+            return True
+        lo = data[P.strict_lower]
+        amax = max(float(np.max(np.abs(lo))),
+                   float(np.max(np.abs(data[P.diag_present]))) if P.diag_present.size else 0.0)
+        return float(np.max(np.abs(lo - data[P.mirror_of_lower]))) <= SYMMETRY_RTOL * amax
 
     def _factor_cholmod(self, data) -> None:
         cvxopt, chm = _cholmod()
