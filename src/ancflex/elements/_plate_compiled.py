@@ -545,6 +545,12 @@ class SymmetricPlateKernel(CompiledPlateKernel):
         _kernel_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps, Q, K)
         return Q, K
 
+    def slot_map(self, block_slot: np.ndarray) -> np.ndarray:
+        """As :meth:`CompiledPlateKernel.slot_map`, int32 when the slots fit (half the memory
+        traffic of the scatter on large meshes)."""
+        slot = super().slot_map(block_slot)
+        return slot.astype(np.int32) if slot.size and slot.max() < 2**31 - 1 else slot
+
     def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
         self.slot = self.slot_map(block_slot)
         self.conn = np.ascontiguousarray(conn, dtype=np.int64)
