@@ -2,17 +2,24 @@
 
 * the seed's 2 x 2 plate (108 coordinates) over the full second: faster than real time?
 * a mesh series n x n, n = 2, 4, 8, 16, 32 (108 ... 13068 coordinates): cost per step on the
-  sparse path (SuperLU) and per element;
+  sparse path and per element (``simulate``, set-up included);
 * BLAS threads (threadpoolctl): 1 thread against the library default;
 * full against modified Newton;
-* a breakdown of one run: element kernels (``Q_nl``, ``K_t``), tangent assembly, the
-  iteration matrix (``M + s K`` plus the saddle block), the LU factorisation, the solves,
-  and the rest (Python bookkeeping of the integrator).
+* a breakdown of runs: kernels + tangent assembly, the iteration matrix (pattern sum,
+  elimination of the pinned coordinates, CHOLMOD), the solves, and the rest;
+* SuperLU orderings on the saddle-point matrix (the path before the elimination).
+
+``--scaling [n ...]`` prints only the steady per-step series (2 warm-up steps, then
+``STEADY_STEPS[n]`` timed steps, 3x as many with modified Newton; set-up reported apart) for the old path (SuperLU on the
+saddle system, up to 32 x 32) and the new one (pins eliminated, CHOLMOD; full and modified
+Newton) side by side, with the ratio to the previous mesh and the growth per doubling of the
+coordinates (``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear).
 
 Run::
 
-    .venv/bin/python benchmarks/bench_dynamics.py            # everything (~2 min)
-    .venv/bin/python benchmarks/bench_dynamics.py --quick    # n = 2, 4, 8, 16 only
+    .venv/bin/python benchmarks/bench_dynamics.py                     # everything (~3 min)
+    .venv/bin/python benchmarks/bench_dynamics.py --quick             # n = 2, 4, 8, 16 only
+    .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~5 min
 """
 from __future__ import annotations
 
@@ -90,42 +97,99 @@ class Timers:
             setattr(owner, attr, fn)
 
 
-def breakdown(n: int, steps: int, h: float = 1e-3) -> None:
+def breakdown(n: int, steps: int, h: float = 1e-3, **kw) -> None:
+    from ancflex.solvers import _sparse
     m = falling_plate(n)
     tm = Timers()
-    fam = type(m.groups[0].family)
-    tm.wrap(fam, "nonlinear_force_and_tangent_blocks", "element kernels: Q_nl + K_t")
-    tm.wrap(fam, "nonlinear_force", "element kernels: Q_nl only")
     tm.wrap(m, "internal_force_and_tangent", "kernels + tangent assembly")
     tm.wrap(m, "force", "force f(t, q, v) (incl. kernels)")
+    tm.wrap(_sparse.SparseIterationSolver, "factor", "iteration matrix: sum + eliminate + factor")
+    tm.wrap(_sparse.EliminatedFactor, "_factor_cholmod", "  of which CHOLMOD (values + numeric)")
+    tm.wrap(_sparse.EliminatedFactor, "solve", "eliminated solves")
     tm.wrap(ga_mod, "saddle_matrix", "iteration matrix: saddle block")
     tm.wrap(nw_mod.LinearSolver, "__init__", "LU factorisation")
     tm.wrap(nw_mod.LinearSolver, "solve", "LU solves")
-    tm.wrap(ga_mod.GeneralizedAlpha, "_build", "_build (tangents + matrix + LU)")
+    tm.wrap(ga_mod.GeneralizedAlpha, "_build", "_build (tangents + matrix + factor)")
     t0 = time.perf_counter()
-    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False)
+    sol = simulate(m, (0.0, steps * h), h, rho_inf=1.0, progress=False, **kw)
     wall = time.perf_counter() - t0
     tm.restore()
     st = sol.stats
-    print(f"\nbreakdown, {n} x {n} plate ({m.ndof} coordinates), {st['n_steps']} steps, "
-          f"{st['n_newton']} Newton iterations, {st['n_factorizations']} factorisations, "
-          f"wall {wall:.3f} s = {1e3 * wall / st['n_steps']:.3f} ms/step")
+    print(f"\nbreakdown, {n} x {n} plate ({m.ndof} coordinates), {kw or 'defaults'}, "
+          f"{st['n_steps']} steps, {st['n_newton']} Newton iterations, "
+          f"{st['n_factorizations']} factorisations, wall {wall:.3f} s "
+          f"= {1e3 * wall / st['n_steps']:.3f} ms/step (incl. set-up)")
     for label in tm.t:
-        print(f"  {label:38s} {tm.t[label]:8.3f} s  {100 * tm.t[label] / wall:5.1f} %  "
-              f"({tm.n[label]} calls, {1e6 * tm.t[label] / max(tm.n[label], 1):8.1f} us each)")
-    kern = tm.t["element kernels: Q_nl + K_t"] + tm.t["element kernels: Q_nl only"]
-    assem = tm.t["kernels + tangent assembly"] - tm.t["element kernels: Q_nl + K_t"]
-    lu = tm.t["LU factorisation"] + tm.t["LU solves"]
-    rest = wall - kern - assem - lu - tm.t["iteration matrix: saddle block"]
-    print(f"  => kernels {100 * kern / wall:.0f} %, tangent assembly {100 * assem / wall:.0f} %, "
-          f"LU {100 * lu / wall:.0f} %, saddle matrix {100 * tm.t['iteration matrix: saddle block'] / wall:.0f} %,"
-          f" rest (sparse-matrix sums, residuals, bookkeeping) {100 * rest / wall:.0f} %")
+        print(f"  {label:44s} {tm.t[label]:8.3f} s  {100 * tm.t[label] / wall:5.1f} %  "
+              f"({tm.n[label]} calls, {1e6 * tm.t[label] / max(tm.n[label], 1):9.1f} us each)")
+
+
+def steady(n: int, steps: int, warm: int = 2, h: float = 1e-3, **kw) -> dict:
+    """Wall time per step of ``steps`` steps after ``warm`` warm-up steps (the set-up: model
+    assembly, the first consistent accelerations, pattern maps and the symbolic analysis,
+    is reported separately as ``setup``), one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    from ancflex.integrate.generalized_alpha import GeneralizedAlpha
+    with threadpool_limits(1):
+        t0 = time.perf_counter()
+        m = falling_plate(n)
+        integ = GeneralizedAlpha(m, 0.0, 1.0, h, rho_inf=1.0, linear_solver="sparse", **kw)
+        for _ in range(warm):
+            integ.step()
+        t1 = time.perf_counter()
+        it0, f0 = integ.n_newton, integ.n_factorizations
+        for _ in range(steps):
+            integ.step()
+        t2 = time.perf_counter()
+    backend = integ._sparse_solver.backend_used if getattr(integ, "_sparse_solver", None) else "superlu (saddle)"
+    return dict(ndof=m.ndof, step=(t2 - t1) / steps, setup=t1 - t0, steps=steps,
+                newton=(integ.n_newton - it0) / steps, fact=(integ.n_factorizations - f0) / steps,
+                backend=backend)
+
+
+STEADY_STEPS = {2: 50, 4: 40, 8: 20, 16: 10, 32: 5, 64: 3}
+
+
+def scaling_series(sizes, old_up_to: int = 32) -> None:
+    """Per-step cost, old path (SuperLU on the saddle system) against the new one (pins
+    eliminated, CHOLMOD), full and modified Newton; growth per doubling of coordinates."""
+    print("\nper-step cost after 2 warm-up steps (1 BLAS thread), h = 1e-3, rho_inf = 1:")
+    print(f"{'mesh':>7} {'ndof':>6} {'path':>34} {'steps':>5} {'Newton/st':>9} {'LU/st':>6} "
+          f"{'setup s':>8} {'ms/step':>9} {'x prev':>7} {'per doubling':>12}")
+    prev = {}
+    for n in sizes:
+        cases = []
+        if n <= old_up_to:
+            cases.append(("saddle SuperLU, full Newton", dict(eliminate_fixed=False)))
+        cases += [("eliminated, full Newton", {}),
+                  ("eliminated, modified Newton", dict(newton="modified"))]
+        for label, kw in cases:
+            # modified Newton refreshes every few steps: time more steps to average that in
+            steps = STEADY_STEPS[n] * (3 if kw.get("newton") == "modified" else 1)
+            r = steady(n, steps, **kw)
+            name = f"{label} [{r['backend']}]"
+            grow = per_d = ""
+            if label in prev:
+                ratio = r["step"] / prev[label][0]
+                doublings = np.log2(r["ndof"] / prev[label][1])
+                grow = f"{ratio:.2f}"
+                per_d = f"{ratio ** (1.0 / doublings):.2f}"
+            prev[label] = (r["step"], r["ndof"])
+            print(f"{n:>3} x {n:<3} {r['ndof']:6d} {name:>34} {r['steps']:5d} {r['newton']:9.2f} "
+                  f"{r['fact']:6.2f} {r['setup']:8.2f} {1e3 * r['step']:9.2f} {grow:>7} {per_d:>12}",
+                  flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--scaling", type=int, nargs="*", default=None,
+                    help="only the per-step scaling series for these meshes (e.g. 2 4 8 16 32 64)")
     args = ap.parse_args()
+    if args.scaling is not None:
+        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64))
+        return
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     print(f"BLAS pools: {blas}")
 
@@ -152,7 +216,7 @@ def main() -> None:
               f"default threads {1e3 * allt:8.2f}  (ratio {allt / one:.2f})")
 
     # 3. the mesh series on the sparse path
-    print("\nmesh series, sparse path (SuperLU), h = 1e-3, full Newton:")
+    print("\nmesh series, sparse path, h = 1e-3, full Newton (set-up included):")
     print(f"{'mesh':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'Newton/step':>11} "
           f"{'ms/step':>9} {'us/element/step':>15} {'ratio to previous':>17}")
     prev = None
@@ -173,6 +237,7 @@ def main() -> None:
     # 4. where the time goes
     breakdown(2, 200)
     breakdown(16, 10)
+    breakdown(16, 10, linear_solver="sparse", newton="modified")
 
     # 5. the sparse LU: SuperLU's default column ordering against its symmetric mode
     lu_orderings((16,) if args.quick else (16, 32))

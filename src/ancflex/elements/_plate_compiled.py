@@ -19,7 +19,9 @@ Two assembly variants, both adding into a CSR ``data`` array through a per-eleme
 
 Import this module only when numba is installed (``HAVE_NUMBA`` says whether it is).
 
-Status: experiment, not used by ``Plate``/``Model``.  Measured (benchmarks/bench_plate_compiled.py,
+Status: ``_element``/``_kernel_*`` are the first experiment (kept for the benchmark);
+:class:`SymmetricPlateKernel` (below) is the adopted kernel: ``Model`` uses it for plate
+groups when numba is installed (``Model.compiled_kernels``).  First experiment:  Measured (benchmarks/bench_plate_compiled.py,
 numba 0.68.1, 2 shared vCPUs): assembled 1.7-2.0x faster than numpy at 16x16 ... 64x64 on one
 thread (~26-32 vs ~49 us/el), no gain from a second thread; below the 2x adoption bar.
 """
@@ -33,7 +35,7 @@ try:
 except ImportError:  # pragma: no cover - exercised when numba is absent
     HAVE_NUMBA = False
 
-__all__ = ["HAVE_NUMBA", "CompiledPlateKernel", "element_coloring"]
+__all__ = ["HAVE_NUMBA", "CompiledPlateKernel", "SymmetricPlateKernel", "element_coloring"]
 
 
 def element_coloring(conn: np.ndarray) -> list[np.ndarray]:
@@ -276,3 +278,295 @@ class CompiledPlateKernel:
         X = np.ascontiguousarray(X, dtype=float)
         _kernel_fused(X, self.grp, self.Dx, self.Dy, self.W, self.TY, self.TX, self.G0, self.cv,
                       self.colors, self.starts, self.slot, data, self.conn, Qg)
+
+
+# --------------------------------------------------------------------------------------------
+# Adopted kernel: the pair symmetries of the sum factorisation, serial, fused with the scatter
+#
+# With N_(a,alpha) = hx^alpha_ax(x) hy^alpha_ay(y) the tangent is K = K^xx + K^yy + K^xy + K^yx,
+# K^(alpha beta)_(ai)(bj) = sum_g N_(a,alpha) N_(b,beta) H^(alpha beta)_ij(g).  Three symmetries
+# cut the work of the y and x sums from ~93k to ~38k multiply-adds per element:
+#
+# * H^xx, H^yy are symmetric 3 x 3 (6 entries), and their y and x tables hy_ay hy_by,
+#   hx'_ax hx'_bx (xx) and hy'_ay hy'_by, hx_ax hx_bx (yy) are symmetric in (ay, by), (ax, bx):
+#   K^xx, K^yy have 10 x 10 x 6 distinct entries;
+# * H^yx = (H^xy)^T, so K^yx_(ai)(bj) = K^xy_(bj)(ai): only K^xy is summed.
+# --------------------------------------------------------------------------------------------
+
+def _sym_tables(plate):
+    """Per element-size group ``t``: transposed shape-derivative tables ``DxT, DyT`` (t, 16,
+    ng), weights, y tables (t, gy, 10 | 16) and x tables (t, gx, 10 | 16) of the pairs."""
+    from ._hermite import gauss_legendre, hermite
+    pairs = [(a, b) for a in range(4) for b in range(a, 4)]
+    nt = len(plate._tables)
+    n = plate.quadrature
+    x, _ = gauss_legendre(n)
+    ng = n * n
+    DxT = np.empty((nt, 16, ng))
+    DyT = np.empty((nt, 16, ng))
+    W = np.empty((nt, ng))
+    TYs = np.empty((nt, n, 10))
+    TYd = np.empty((nt, n, 10))
+    TYm = np.empty((nt, n, 16))
+    TXs = np.empty((nt, n, 10))
+    TXd = np.empty((nt, n, 10))
+    TXm = np.empty((nt, n, 16))
+    for k, (a, b) in enumerate(plate._sizes):
+        T = plate._tables[k]
+        DxT[k] = T.Dn2[:ng].T
+        DyT[k] = T.Dn2[ng:].T
+        W[k] = T.W
+        Hx, Hx_x, _ = hermite(x, a)
+        Hy, Hy_y, _ = hermite(x, b)
+        for s, (p, r) in enumerate(pairs):
+            TYs[k, :, s] = Hy[:, p] * Hy[:, r]         # xx: hy hy
+            TYd[k, :, s] = Hy_y[:, p] * Hy_y[:, r]     # yy: hy' hy'
+            TXs[k, :, s] = Hx_x[:, p] * Hx_x[:, r]     # xx: hx' hx'
+            TXd[k, :, s] = Hx[:, p] * Hx[:, r]         # yy: hx hx
+        for p in range(4):
+            for r in range(4):
+                TYm[k, :, 4 * p + r] = Hy[:, p] * Hy_y[:, r]      # xy: hy_ay hy'_by
+                TXm[k, :, 4 * p + r] = Hx_x[:, p] * Hx[:, r]      # xy: hx'_ax hx_bx
+    return (np.ascontiguousarray(DxT), np.ascontiguousarray(DyT), W,
+            TYs, TYd, TYm, TXs, TXd, TXm)
+
+
+def _combine_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every local entry ``o = (ax bx) * 144 + (3 i + j) * 16 + (ay by)`` (the layout of
+    :func:`local_to_block_index`): its index in ``Ks`` (10, 6, 10) and the two in ``Km``
+    (16, 9, 16) whose sum is the tangent: ``K^xx+yy(a, b) + K^xy(a, b) + K^xy(b, a)^T``."""
+    sym4 = np.empty((4, 4), dtype=np.int64)
+    k = 0
+    for a in range(4):
+        for b in range(a, 4):
+            sym4[a, b] = sym4[b, a] = k
+            k += 1
+    sym3 = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
+    i_s = np.empty(2304, dtype=np.int64)
+    i_m = np.empty(2304, dtype=np.int64)
+    i_t = np.empty(2304, dtype=np.int64)
+    for ax in range(4):
+        for bx in range(4):
+            for i in range(3):
+                for j in range(3):
+                    for ay in range(4):
+                        for by in range(4):
+                            o = (4 * ax + bx) * 144 + (3 * i + j) * 16 + 4 * ay + by
+                            i_s[o] = (sym4[ax, bx] * 6 + sym3[i, j]) * 10 + sym4[ay, by]
+                            i_m[o] = ((4 * ax + bx) * 9 + 3 * i + j) * 16 + 4 * ay + by
+                            i_t[o] = ((4 * bx + ax) * 9 + 3 * j + i) * 16 + 4 * by + ay
+    return i_s, i_m, i_t
+
+
+if HAVE_NUMBA:
+
+    # reassociation lets LLVM vectorise the sums over Gauss points; no 'nnan'/'ninf', so
+    # NaN and inf still propagate to the integrator's finiteness checks
+    _FM = {"reassoc", "contract"}
+
+    @njit(cache=True, fastmath=_FM)
+    def _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km):
+        """Force ``Qe`` (16, 3) and the tangent parts ``Ks`` (600: K^xx + K^yy over the
+        symmetric index pairs) and ``Km`` (2304: K^xy) of element ``e``."""
+        t = grp[e]
+        n = TYs.shape[1]
+        ng = n * n
+        c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
+        Rx = np.zeros((3, ng))
+        Ry = np.zeros((3, ng))
+        for a in range(16):
+            for i in range(3):
+                xa = X[e, a, i]
+                for g in range(ng):
+                    Rx[i, g] += xa * DxT[t, a, g]
+                    Ry[i, g] += xa * DyT[t, a, g]
+        Px = np.empty((3, ng))
+        Py = np.empty((3, ng))
+        Hs = np.empty((ng, 6))      # xx, symmetric: 00 01 02 11 12 22
+        Hd = np.empty((ng, 6))      # yy
+        Hm = np.empty((ng, 9))      # xy
+        for g in range(ng):
+            w = W[t, g]
+            x0, x1, x2 = Rx[0, g], Rx[1, g], Rx[2, g]
+            y0, y1, y2 = Ry[0, g], Ry[1, g], Ry[2, g]
+            e1 = 0.5 * (x0 * x0 + x1 * x1 + x2 * x2 - G0[e, g, 0, 0])
+            e2 = 0.5 * (y0 * y0 + y1 * y1 + y2 * y2 - G0[e, g, 1, 1])
+            e3 = x0 * y0 + x1 * y1 + x2 * y2 - G0[e, g, 0, 1]
+            n1 = (c11 * e1 + c12 * e2) * w
+            n2 = (c12 * e1 + c22 * e2) * w
+            n3 = (c33 * e3) * w
+            s = 0
+            for i in range(3):
+                xi = Rx[i, g]
+                yi = Ry[i, g]
+                Px[i, g] = n1 * xi + n3 * yi
+                Py[i, g] = n3 * xi + n2 * yi
+                xw = xi * w
+                yw = yi * w
+                for j in range(3):
+                    xj = Rx[j, g]
+                    yj = Ry[j, g]
+                    Hm[g, 3 * i + j] = c12 * xw * yj + c33 * yw * xj
+                    if j >= i:
+                        Hs[g, s] = c11 * xw * xj + c33 * yw * yj
+                        Hd[g, s] = c33 * xw * xj + c22 * yw * yj
+                        s += 1
+            Hs[g, 0] += n1
+            Hs[g, 3] += n1
+            Hs[g, 5] += n1
+            Hd[g, 0] += n2
+            Hd[g, 3] += n2
+            Hd[g, 5] += n2
+            Hm[g, 0] += n3
+            Hm[g, 4] += n3
+            Hm[g, 8] += n3
+        for a in range(16):
+            for i in range(3):
+                acc = 0.0
+                for g in range(ng):
+                    acc += DxT[t, a, g] * Px[i, g] + DyT[t, a, g] * Py[i, g]
+                Qe[a, i] = acc
+        # y sums: Z*[gx, s, k] (s: ij, k: (ay by))
+        Zs = np.zeros((n, 60))
+        Zd = np.zeros((n, 60))
+        Zm = np.zeros((n, 144))
+        for gx in range(n):
+            for gy in range(n):
+                g = gx * n + gy
+                for s in range(6):
+                    hs = Hs[g, s]
+                    hd = Hd[g, s]
+                    for k in range(10):
+                        Zs[gx, 10 * s + k] += hs * TYs[t, gy, k]
+                        Zd[gx, 10 * s + k] += hd * TYd[t, gy, k]
+                for s in range(9):
+                    hm = Hm[g, s]
+                    for k in range(16):
+                        Zm[gx, 16 * s + k] += hm * TYm[t, gy, k]
+        # x sums: Ks[kx, s, ky], Km[kx, s, ky]
+        for r in range(600):
+            Ks[r] = 0.0
+        for r in range(2304):
+            Km[r] = 0.0
+        for gx in range(n):
+            for kx in range(10):
+                cs = TXs[t, gx, kx]
+                cd = TXd[t, gx, kx]
+                o = 60 * kx
+                for r in range(60):
+                    Ks[o + r] += cs * Zs[gx, r] + cd * Zd[gx, r]
+            for kx in range(16):
+                cm = TXm[t, gx, kx]
+                o = 144 * kx
+                for r in range(144):
+                    Km[o + r] += cm * Zm[gx, r]
+
+    @njit(cache=True, fastmath=_FM)
+    def _assemble_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
+                      slot, data, conn, Qg):
+        """Serial: every element's force into ``Qg`` and tangent into ``data`` at ``slot``."""
+        Qe = np.empty((16, 3))
+        Ks = np.empty(600)
+        Km = np.empty(2304)
+        for e in range(X.shape[0]):
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km)
+            for o in range(2304):
+                data[slot[e, o]] += Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
+            for a in range(16):
+                s = conn[e, a]
+                for i in range(3):
+                    Qg[s, i] += Qe[a, i]
+
+    @njit(cache=True, fastmath=_FM)
+    def _kernel_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
+                    Q, K):
+        Ks = np.empty(600)
+        Km = np.empty(2304)
+        for e in range(X.shape[0]):
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Q[e], Ks, Km)
+            for o in range(2304):
+                K[e, o] = Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
+
+
+    @njit(cache=True, fastmath=_FM)
+    def _force_sym(X, grp, DxT, DyT, W, G0, cv, conn, Qg):
+        """Serial: every element's membrane force ``Q_eps`` into ``Qg`` (nscalar, 3)."""
+        ng = DxT.shape[2]
+        c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
+        Rx = np.empty((3, ng))
+        Ry = np.empty((3, ng))
+        Px = np.empty((3, ng))
+        Py = np.empty((3, ng))
+        for e in range(X.shape[0]):
+            t = grp[e]
+            Rx[:] = 0.0
+            Ry[:] = 0.0
+            for a in range(16):
+                for i in range(3):
+                    xa = X[e, a, i]
+                    for g in range(ng):
+                        Rx[i, g] += xa * DxT[t, a, g]
+                        Ry[i, g] += xa * DyT[t, a, g]
+            for g in range(ng):
+                w = W[t, g]
+                x0, x1, x2 = Rx[0, g], Rx[1, g], Rx[2, g]
+                y0, y1, y2 = Ry[0, g], Ry[1, g], Ry[2, g]
+                e1 = 0.5 * (x0 * x0 + x1 * x1 + x2 * x2 - G0[e, g, 0, 0])
+                e2 = 0.5 * (y0 * y0 + y1 * y1 + y2 * y2 - G0[e, g, 1, 1])
+                e3 = x0 * y0 + x1 * y1 + x2 * y2 - G0[e, g, 0, 1]
+                n1 = (c11 * e1 + c12 * e2) * w
+                n2 = (c12 * e1 + c22 * e2) * w
+                n3 = (c33 * e3) * w
+                for i in range(3):
+                    Px[i, g] = n1 * Rx[i, g] + n3 * Ry[i, g]
+                    Py[i, g] = n3 * Rx[i, g] + n2 * Ry[i, g]
+            for a in range(16):
+                c = conn[e, a]
+                for i in range(3):
+                    acc = 0.0
+                    for g in range(ng):
+                        acc += DxT[t, a, g] * Px[i, g] + DyT[t, a, g] * Py[i, g]
+                    Qg[c, i] += acc
+
+
+class SymmetricPlateKernel(CompiledPlateKernel):
+    """The adopted compiled kernel (see the comment above ``_sym_tables``): serial, fused
+    with the scatter into the data of the model's tangent."""
+
+    def __init__(self, plate):
+        super().__init__(plate)
+        self.sym_tables = _sym_tables(plate)
+        self.maps = _combine_maps()
+
+    def force_and_local_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.ascontiguousarray(X, dtype=float)
+        Q = np.empty((self.nel, 16, 3))
+        K = np.empty((self.nel, 2304))
+        _kernel_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps, Q, K)
+        return Q, K
+
+    def slot_map(self, block_slot: np.ndarray) -> np.ndarray:
+        """As :meth:`CompiledPlateKernel.slot_map`, int32 when the slots fit (half the memory
+        traffic of the scatter on large meshes)."""
+        slot = super().slot_map(block_slot)
+        return slot.astype(np.int32) if slot.size and slot.max() < 2**31 - 1 else slot
+
+    def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
+        self.slot = self.slot_map(block_slot)
+        self.conn = np.ascontiguousarray(conn, dtype=np.int64)
+
+    def assemble(self, X: np.ndarray, data: np.ndarray, Qg: np.ndarray,
+                 slot: np.ndarray | None = None) -> None:
+        """Adds every element's tangent into ``data`` at ``slot`` (default: the one of
+        :meth:`set_assembly`; shape (nel, 2304), from :meth:`slot_map`) and its force into
+        ``Qg`` (nscalar, 3)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        _assemble_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps,
+                      self.slot if slot is None else slot, data, self.conn, Qg)
+
+    def add_force(self, X: np.ndarray, Qg: np.ndarray) -> None:
+        """Adds every element's membrane force into ``Qg`` (nscalar, 3) (needs
+        :meth:`set_assembly` for the connectivity)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        DxT, DyT, W = self.sym_tables[:3]
+        _force_sym(X, self.grp, DxT, DyT, W, self.G0, self.cv, self.conn, Qg)
