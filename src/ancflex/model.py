@@ -591,6 +591,17 @@ class Model:
             D = sp.csr_array(-Kv) if D is None else sp.csr_array(D - Kv)
         return K, D
 
+    def check_step(self, t0: float, q0: np.ndarray, v0: np.ndarray, t1: float, q1: np.ndarray,
+                   v1: np.ndarray) -> str | None:
+        """A reason to reject the step ``(q0, v0) -> (q1, v1)`` from an extra force (contact step
+        control, see ``Integrator.step``), or ``None``."""
+        for ef in self.extra_forces:
+            fn = getattr(ef, "check_step", None)
+            why = fn(t0, q0, v0, t1, q1, v1) if fn is not None else None
+            if why:
+                return why
+        return None
+
     def active_constraints(self) -> list[Constraint]:
         return [c for c in self.constraint_set if c.active]
 

@@ -17,6 +17,8 @@ The integrator sees the system only through the
 ``getattr``):
 
 * ``energy(q, v) -> float``: recorded at every step;
+* ``check_step(t0, q0, v0, t1, q1, v1) -> str | None``: a non-empty reason rejects a converged step,
+  which is then halved like one whose Newton iteration failed (contact step control);
 * ``constraint_force_jacobian(t, q, lam) -> (ndof, ndof)``: ``d(C_q^T lam)/dq`` (exact
   constraint "geometric stiffness"; otherwise finite differences over the columns of
   ``C_q`` that are not zero, or nothing if the system says ``linear_constraints = True``);
@@ -333,9 +335,13 @@ class Integrator:
         landing = h >= remaining * (1.0 - 1e-12) or remaining - h < STOP_SNAP * h
         if landing:
             h = remaining
+        check = getattr(self.system, "check_step", None)
         while True:
             try:
                 new = self._attempt(st, h)
+                why = None if check is None else check(st.t, st.q, st.v, new.t, new.q, new.v)
+                if why:    # the system rejects the step (e.g. contact penetration too deep)
+                    raise NewtonFailure(why, t=new.t, q=new.q)
                 break
             except NewtonFailure as exc:
                 self.n_rejected += 1

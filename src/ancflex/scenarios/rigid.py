@@ -8,10 +8,20 @@ a list of ``{body, nodes, kinds}``: flexible nodes fixed to the rigid body.  Giv
 body an initial velocity with ``[[initial_velocity]] body = NAME``.
 
 ``[[contacts]]``: a sphere of ``radius`` [m] centred on a rigid body or point mass
-(``sphere``) against flexible ``bodies``: penalty ``stiffness`` [N/m^exponent],
-``exponent`` (default 1.5, Hertz), Hunt-Crossley ``damping`` [s/m] (default 0), ``n_points``
-sample points per element direction (default 4).  The seed's net example states none of these
-(only the body's momentum): they are parameters.
+(``sphere``) against flexible ``bodies``.  ``method``: ``'closest_point'`` (cables, 3D: the
+closest point of each element's centre line, with step control, see
+:class:`ancflex.contact.SphereCableContact`), ``'samples'`` (``n_points`` sample points per
+element direction, any element, :class:`ancflex.contact.SphereContact`) or ``'auto'``
+(default: closest point when every body is made of cables).  Penalty ``stiffness``
+[N/m^exponent] or ``'auto'`` (closest point only: stops the body's initial kinetic energy, or
+``energy`` [J], within ``stop_fraction`` (0.25) of the radius against a rigid cable),
+``exponent`` (default 1.5, Hertz), Hunt-Crossley ``damping`` [s/m] (default 0), Coulomb
+``friction`` (default 0) regularised below ``friction_velocity`` [m/s] (0.01),
+``max_penetration`` (0.75: steps that penetrate deeper than this fraction of the radius are
+halved; ``false`` turns this control off), ``energy_tolerance`` (1e-5: steps in contact whose
+energy error exceeds this fraction of the body's energy are halved; ``false``: off),
+``cable_radius`` [m] (0).  The seed's net
+example states none of these (only the body's momentum): they are parameters.
 """
 from __future__ import annotations
 
@@ -41,6 +51,18 @@ def _rigid_bodies(tables: list[Table]) -> list[dict]:
     return out
 
 
+_CONTACT_METHODS = ("auto", "closest_point", "samples")
+
+
+def _tol(t: Table):
+    v = t.get("energy_tolerance", Any, 1e-5)
+    if v is False:
+        return None
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
+        raise ScenarioError(t.key("energy_tolerance"), f"must be positive or false (no energy control), got {v!r}")
+    return float(v)
+
+
 @array_section("contacts")
 def _contacts(tables: list[Table]) -> list[dict]:
     out = []
@@ -48,18 +70,37 @@ def _contacts(tables: list[Table]) -> list[dict]:
         bodies = t.get("bodies", Any)
         if not (isinstance(bodies, list) and bodies and all(isinstance(b, str) for b in bodies)):
             raise ScenarioError(t.key("bodies"), "must be a non-empty list of body names")
-        out.append({"key": t.path, "sphere": t.get("sphere", str), "bodies": bodies,
+        method = t.get("method", str, "auto")
+        if method not in _CONTACT_METHODS:
+            raise ScenarioError(t.key("method"), f"must be one of {', '.join(_CONTACT_METHODS)}, got {method!r}")
+        stiffness = t.get("stiffness", Any, "auto")
+        if not (stiffness == "auto" or (isinstance(stiffness, (int, float)) and not isinstance(stiffness, bool)
+                                        and stiffness > 0)):
+            raise ScenarioError(t.key("stiffness"), f"must be a positive number or 'auto', got {stiffness!r}")
+        maxpen = t.get("max_penetration", Any, 0.75)
+        if not (maxpen is False or (isinstance(maxpen, (int, float)) and not isinstance(maxpen, bool)
+                                    and 0 < maxpen <= 1)):
+            raise ScenarioError(t.key("max_penetration"), f"must be in (0, 1] or false (no step control), got {maxpen!r}")
+        out.append({"key": t.path, "sphere": t.get("sphere", str), "bodies": bodies, "method": method,
                     "radius": t.get("radius", float, check=positive),
-                    "stiffness": t.get("stiffness", float, check=positive),
+                    "stiffness": stiffness if stiffness == "auto" else float(stiffness),
                     "exponent": t.get("exponent", float, 1.5, check=lambda v: None if v >= 1 else "must be >= 1"),
                     "damping": t.get("damping", float, 0.0, check=non_negative),
+                    "friction": t.get("friction", float, 0.0, check=non_negative),
+                    "friction_velocity": t.get("friction_velocity", float, 1e-2, check=positive),
+                    "stop_fraction": t.get("stop_fraction", float, 0.25,
+                                           check=lambda v: None if 0 < v <= 1 else "must be in (0, 1]"),
+                    "energy": t.get("energy", float, None, check=positive),
+                    "max_penetration": None if maxpen is False else float(maxpen),
+                    "energy_tolerance": _tol(t),
+                    "cable_radius": t.get("cable_radius", float, 0.0, check=non_negative),
                     "n_points": t.get("n_points", int, 4, check=at_least(1))})
         t.finish()
     return out
 
 
 def _build(sc, model) -> None:
-    from ..contact import SphereContact
+    from ..contact import SphereCableContact, SphereContact
     for rb in sc.sections.get("rigid_bodies", []):
         key = rb["key"]
         pos = np.asarray(rb["position"], dtype=float)
@@ -105,12 +146,34 @@ def _build(sc, model) -> None:
             if b not in model.bodies:
                 raise ScenarioError(c["key"] + ".bodies", f"unknown body '{b}'")
         node = int(model.bodies[c["sphere"]].nodes[0])
+        method = c["method"]
+        if method == "auto":
+            from ..elements.cable import Cable
+            cables = all(isinstance(model.groups[gi].family, Cable)
+                         for b in c["bodies"] for gi in model.bodies[b].groups)
+            method = "closest_point" if cables and model.dim == 3 else "samples"
         try:
-            model.extra_forces.append(SphereContact(model, node, c["radius"], c["bodies"],
-                                                    stiffness=c["stiffness"], exponent=c["exponent"],
-                                                    damping=c["damping"], n_points=c["n_points"]))
+            if method == "closest_point":
+                contact = SphereCableContact(
+                    model, node, c["radius"], c["bodies"], stiffness=c["stiffness"],
+                    exponent=c["exponent"], damping=c["damping"], friction=c["friction"],
+                    friction_velocity=c["friction_velocity"], stop_fraction=c["stop_fraction"],
+                    energy=c["energy"], max_penetration=c["max_penetration"],
+                    energy_tolerance=c["energy_tolerance"],
+                    cable_radius=c["cable_radius"])
+            else:
+                if c["stiffness"] == "auto":
+                    raise ScenarioError(c["key"] + ".stiffness", "method = 'samples' needs a number")
+                if c["friction"]:
+                    raise ScenarioError(c["key"] + ".friction", "friction needs method = 'closest_point'")
+                contact = SphereContact(model, node, c["radius"], c["bodies"], stiffness=c["stiffness"],
+                                        exponent=c["exponent"], damping=c["damping"],
+                                        n_points=c["n_points"])
         except InputError as exc:
+            if isinstance(exc, ScenarioError):
+                raise
             raise ScenarioError(c["key"], str(exc)) from exc
+        model.extra_forces.append(contact)
 
 
 MODEL_HOOKS.append(_build)
