@@ -231,8 +231,9 @@ class SphereCableContact:
 
     Step control (continuous detection): :meth:`check_step` samples the step's straight
     motion of sphere and cables at sub-steps no longer than ``R/4`` of relative motion and
-    rejects a step in which the penetration exceeds ``max_penetration * R`` anywhere; the
-    integrator then halves the step (see ``Integrator.step``).  A body cannot tunnel through
+    rejects a step in which the penetration exceeds ``max_penetration * R`` anywhere, or
+    (from the first touch on) whose energy error exceeds ``energy_tolerance`` of the body's
+    energy; the integrator then halves the step (see ``Integrator.step``).  A body cannot tunnel through
     a cable between two accepted states, and a contact law too soft to stop the body makes
     the run fail with a message instead of letting it through.
 
@@ -265,8 +266,8 @@ class SphereCableContact:
         Steps with a penetration above this fraction of ``R`` are rejected (``None``: no
         step control).
     energy_tolerance : float
-        Steps in contact whose energy error exceeds this fraction of ``E_ref`` are rejected
-        (``None``: no energy control); see :meth:`check_step`.
+        From the first touch on, steps whose energy error exceeds this fraction of ``E_ref``
+        are rejected (``None``: no energy control); see :meth:`check_step`.
     cable_radius : float
         ``a`` >= 0, added to ``R``.
     """
@@ -334,6 +335,7 @@ class SphereCableContact:
         self.L = np.concatenate(Ls)
         self.nel = self.L.size
         self._cache_q, self._cache_val = None, None
+        self._touched = False     # the body has touched: the energy control is on from then
         self.n_contacts = 0
 
     # ------------------------------------------------------------------ parameters
@@ -560,11 +562,12 @@ class SphereCableContact:
 
         Rejected: a penetration above ``max_penetration * R`` anywhere along the straight
         motion from ``q0`` to ``q1`` (sampled every ``R/4`` of relative motion: no body
-        tunnels through a cable between two states), and, for a step in contact, an energy
+        tunnels through a cable between two states), and, from the first touch on, an energy
         error ``|E_1 - E_0 + D|`` above ``energy_tolerance * E_ref`` (``E`` the model's
         mechanical energy with the contact potential, ``D`` the energy the contact and the
         Rayleigh damping dissipate in the step, trapezoidal rule): a contact shorter than the
-        step cannot create or destroy energy unseen.
+        step cannot create or destroy energy unseen, nor can the net's violent ringing after
+        the impact (the implicit method is not energy conserving for the nonlinear cables).
         """
         if self.max_penetration is None and self.energy_tolerance is None:
             return None
@@ -576,7 +579,7 @@ class SphereCableContact:
         cand = np.union1d(self._candidates(X0, mid, self.R + 0.5 * sweep),
                           self._candidates(X1, mid, self.R + 0.5 * sweep))
         if cand.size == 0:
-            return None
+            return self._energy_check(q0, v0, t0, t1, q1, v1) if self._touched else None
         dX = X1[cand] - X0[cand]
         rel = sweep + float(np.abs(dX[:, [0, 2]]).max(initial=0.0)) * np.sqrt(3.0)
         ns = int(min(64, np.ceil(rel / (0.25 * self.R)))) + 1
@@ -590,19 +593,24 @@ class SphereCableContact:
         pen = self.R - np.linalg.norm(np.einsum("ka,kai->ki", N, Xs) - cs, axis=1)
         worst = float(pen.max())
         if worst <= 0.0:
-            return None
+            return self._energy_check(q0, v0, t0, t1, q1, v1) if self._touched else None
+        self._touched = True
         if self.max_penetration is not None and worst > self.max_penetration * self.R:
             j = int(np.argmax(pen))
             return (f"contact penetration {worst:.3g} m > max_penetration x R = "
                     f"{self.max_penetration * self.R:.3g} m (element {int(cand[j % k])}, sub-step "
                     f"{j // k}/{ns - 1} of the step to t={t1:.9g}); a stiffer contact (stiffness, "
                     "stop_fraction) or a shorter step is needed")
-        if self.energy_tolerance is not None and self.reference_energy() > 0:
-            err = self.step_energy_error(q0, v0, t1 - t0, q1, v1)
-            tol = self.energy_tolerance * self.reference_energy()
-            if abs(err) > tol:
-                return (f"contact step energy error {err:.3g} J > energy_tolerance x E_ref = "
-                        f"{tol:.3g} J in the step to t={t1:.9g}")
+        return self._energy_check(q0, v0, t0, t1, q1, v1)
+
+    def _energy_check(self, q0, v0, t0, t1, q1, v1) -> str | None:
+        if self.energy_tolerance is None or not self.reference_energy() > 0:
+            return None
+        err = self.step_energy_error(q0, v0, t1 - t0, q1, v1)
+        tol = self.energy_tolerance * self.reference_energy()
+        if abs(err) > tol:
+            return (f"step energy error {err:.3g} J > energy_tolerance x E_ref = {tol:.3g} J "
+                    f"(contact step control) in the step to t={t1:.9g}")
         return None
 
     def dissipation_rate(self, q: np.ndarray, v: np.ndarray) -> float:

@@ -18,8 +18,8 @@ element direction, any element, :class:`ancflex.contact.SphereContact`) or ``'au
 ``exponent`` (default 1.5, Hertz), Hunt-Crossley ``damping`` [s/m] (default 0), Coulomb
 ``friction`` (default 0) regularised below ``friction_velocity`` [m/s] (0.01),
 ``max_penetration`` (0.75: steps that penetrate deeper than this fraction of the radius are
-halved; ``false`` turns this control off), ``energy_tolerance`` (1e-5: steps in contact whose
-energy error exceeds this fraction of the body's energy are halved; ``false``: off),
+halved; ``false`` turns this control off), ``energy_tolerance`` (1e-5: steps from the first touch on
+whose energy error exceeds this fraction of the body's energy are halved; ``false``: off),
 ``cable_radius`` [m] (0).  The seed's net
 example states none of these (only the body's momentum): they are parameters.
 """
