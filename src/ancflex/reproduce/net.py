@@ -31,10 +31,11 @@ from ..io import plots
 BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "net_impact.toml"
 
 #: Tangential contact laws compared (overrides of the scenario's ``[[contacts]]`` table).
-#: "stuck": Coulomb friction so large (mu = 10) that the body cannot slide on the cable.
+#: "stuck": Coulomb friction so large (mu = 10, regularised below 0.05 m/s) that the body
+#: cannot slide on the cable.
 LAWS: dict[str, dict] = {"frictionless": {"friction": 0.0},
                          "friction mu=0.3": {"friction": 0.3},
-                         "stuck mu=10": {"friction": 10.0}}
+                         "stuck mu=10": {"friction": 10.0, "friction_velocity": 0.05}}
 
 CSV_COLUMNS = ("t", "n_contacts", "normal_force_N", "penetration_m", "hit_x", "hit_y", "hit_z",
                "ball_x", "ball_y", "ball_z", "px", "py", "pz", "net_lowest_z", "energy_J",
@@ -256,21 +257,22 @@ def _history_figure(path, histories, cases, laws, mass):
             ls = dict(color=f"C{j}", lw=1.3)
             axes[r, 0].plot(t, -s[:, col["pz"]], label=law, **ls)
             axes[r, 1].plot(t, 1e-3 * s[:, col["fn"]], label=law, **ls)
-            axes[r, 2].plot(t, s[:, col["bz"]], label=f"body centre, {law}", **ls)
-            axes[r, 2].plot(t, s[:, col["hz"]], ls="--", color=f"C{j}", lw=1.0,
-                            label=f"hit point, {law}")
-            axes[r, 2].plot(t, s[:, col["low"]], ls=":", color=f"C{j}", lw=1.0,
-                            label=f"net lowest point, {law}")
+            axes[r, 2].plot(t, s[:, col["bz"]], **ls)
+            axes[r, 2].plot(t, s[:, col["hz"]], ls="--", color=f"C{j}", lw=1.0)
+            axes[r, 2].plot(t, s[:, col["low"]], ls=":", color=f"C{j}", lw=1.5)
+        for style, what in (("-", "body centre"), ("--", "hit point of the net"),
+                            (":", "net's lowest point")):
+            axes[r, 2].plot([], [], ls=style, color="k", label=what)
         axes[r, 0].set_ylabel("downward momentum of the body [kg m/s]")
         axes[r, 1].set_ylabel("total contact normal force [kN]")
         axes[r, 2].set_ylabel("height z [m]")
-        for k, what in enumerate(("body momentum", "contact force (0 = no contact)",
-                                  "body, hit point and net lowest point")):
+        for k, what in enumerate(("body momentum", "contact force (0: no contact)",
+                                  "heights")):
             axes[r, k].set_title(f"({next(letters)}) {case}: {what}")
             axes[r, k].set_xlabel("time t [ms]")
             axes[r, k].grid(alpha=0.3)
         axes[r, 0].legend(fontsize=8)
-        axes[r, 2].legend(fontsize=6, ncol=1)
+        axes[r, 2].legend(fontsize=8)
     fig.suptitle(f"net impact: contact laws compared (body {mass:g} kg)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
