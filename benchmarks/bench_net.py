@@ -2,14 +2,16 @@
 
 The seed's net (8 m x 8 m, corners pinned, one cable element per mesh side) refined to
 ``n x n`` meshes, hit at its centre by the body of ``examples/net_impact.toml`` (20 kg,
-0.3 m, 8 m/s) starting in contact.  For each size: coordinates, elements, steps, wall time
+8 m/s) of radius ``--radius`` (default 0.1 m: a body wider than a mesh, as the seed's 0.3 m
+on the 0.25 m meshes of 32 x 32, is touched by strongly wrapped elements whose closest point
+can jump, see docs/net.md) starting in contact.  For each size: coordinates, elements, steps, wall time
 per accepted step of the whole integrator (Newton, sparse solve, step control), and the cost
 of one contact evaluation (force + tangent) with the Bezier-box broad phase against the same
 closest-point search over every element (no broad phase), side by side in this run.
 
 ``--capture``: the issue's capture goal instead: bodies of the seed's momentum (160 kg m/s),
 radius 0.05-0.3 m, mass 2-20 kg (80-8 m/s), at the centre crossing and between crossings
-(on the cable x = 4 m, y = 3 m), on the example's net (4 x 4 meshes, 2 elements per mesh
+(on the cable x = 4 m, y = 3 m; frictionless and mu = 0.3), on the example's net (4 x 4 meshes, 2 elements per mesh
 side), ``--after`` seconds after contact: outcome, lowest height of the body above the net's
 lowest point, deepest penetration / radius, energy balance.
 
@@ -34,12 +36,13 @@ from ancflex.scenarios.loader import parse_scenario
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "net_impact.toml"
 
 
-def scenario(n: int, steps: int) -> dict:
+def scenario(n: int, steps: int, radius: float) -> dict:
     d = tomllib.loads(EXAMPLE.read_text())
+    d["contacts"][0]["radius"] = radius
     d["bodies"][0]["meshes"] = [n, n]
     d["bodies"][0]["elements_per_cell"] = 1
     d["constraints"] = d["constraints"][:1]            # one element per mesh: no unused gradients
-    d["rigid_bodies"][0]["position"] = [4.0, 4.0, 0.299]   # 1 mm penetration at the start
+    d["rigid_bodies"][0]["position"] = [4.0, 4.0, radius - 1e-3]   # 1 mm penetration at the start
     d["dynamics"]["t_end"] = steps * d["dynamics"]["h"]
     return d
 
@@ -49,9 +52,9 @@ def contact_cost(ct: SphereCableContact, q, v, repeat: int = 20) -> tuple[float,
     def timed():
         t0 = time.perf_counter()
         for _ in range(repeat):
-            ct._cache_q = None
+            ct._cache = []
             ct.force(0.0, q, v)
-            ct._cache_q = None
+            ct._cache = []
             ct.jacobians(0.0, q, v)
         return (time.perf_counter() - t0) / repeat
 
@@ -68,35 +71,38 @@ def contact_cost(ct: SphereCableContact, q, v, repeat: int = 20) -> tuple[float,
 def capture(after: float, out: Path | None) -> list[dict]:
     from ancflex.reproduce.net import analyse
     rows = []
-    print(f"{'R [m]':>6} {'m [kg]':>6} {'v [m/s]':>7} {'where':>18} {'outcome':>10} "
+    print(f"{'R [m]':>6} {'m [kg]':>6} {'v [m/s]':>7} {'where':>18} {'mu':>4} {'outcome':>22} "
           f"{'min height [m]':>14} {'pen/R':>6} {'balance':>8} {'steps':>5} {'wall s':>6}")
-    for R in (0.05, 0.1, 0.3):
-        for mass in (2.0, 5.0, 20.0):
-            for where, xy in (("centre crossing", (4.0, 4.0)), ("between crossings", (4.0, 3.0))):
-                d = tomllib.loads(EXAMPLE.read_text())
-                v0 = 160.0 / mass
-                d["rigid_bodies"][0].update(mass=mass, position=[xy[0], xy[1], R + 0.005],
-                                            inertia=[0.4 * mass * R * R] * 3)
-                d["initial_velocity"][0]["velocity"] = [0.0, 0.0, -v0]
-                d["contacts"][0]["radius"] = R
-                d["dynamics"]["t_end"] = 0.005 / v0 + after
-                run = build_run(parse_scenario(d))
-                t0 = time.perf_counter()
-                sol = simulate(run.model, run.t_span, run.h, progress=False, throw=False,
-                               **run.options)
-                wall = time.perf_counter() - t0
-                res = analyse(run.model, sol, (8.0, 8.0), mass)
-                res.pop("series")
-                res.update(radius=R, mass=mass, speed=v0, where=where, success=bool(sol.success),
-                           steps=int(sol.stats["n_steps"]), wall_s=wall)
-                rows.append(res)
-                print(f"{R:>6.2f} {mass:>6.0f} {v0:>7.0f} {where:>18} {res['outcome']:>10} "
-                      f"{res.get('min_height_above_net_lowest_m', float('nan')):>14.3f} "
-                      f"{res['max_penetration_over_radius']:>6.3f} "
-                      f"{res['energy_balance_max_rel']:>8.1e} {res['steps']:>5} {wall:>6.1f}"
-                      + ("" if sol.success else f"  FAILED: {sol.message}"))
-                if out:
-                    out.write_text(json.dumps(rows, indent=1))
+    cases = [(R, mass, where, xy, mu)
+             for R, mass in ((0.05, 2.0), (0.05, 20.0), (0.1, 5.0), (0.3, 2.0), (0.3, 20.0))
+             for where, xy, mus in (("centre crossing", (4.0, 4.0), (0.0,)),
+                                    ("between crossings", (4.0, 3.0), (0.0, 0.3)))
+             for mu in mus]
+    for R, mass, where, xy, mu in cases:
+        d = tomllib.loads(EXAMPLE.read_text())
+        v0 = 160.0 / mass
+        d["rigid_bodies"][0].update(mass=mass, position=[xy[0], xy[1], R + 0.005],
+                                    inertia=[0.4 * mass * R * R] * 3)
+        d["initial_velocity"][0]["velocity"] = [0.0, 0.0, -v0]
+        d["contacts"][0].update(radius=R, friction=mu)
+        d["dynamics"]["t_end"] = 0.005 / v0 + after
+        run = build_run(parse_scenario(d))
+        t0 = time.perf_counter()
+        sol = simulate(run.model, run.t_span, run.h, progress=False, throw=False,
+                       **run.options)
+        wall = time.perf_counter() - t0
+        res = analyse(run.model, sol, (8.0, 8.0), mass)
+        res.pop("series")
+        res.update(radius=R, mass=mass, speed=v0, where=where, friction=mu,
+                   success=bool(sol.success), steps=int(sol.stats["n_steps"]), wall_s=wall)
+        rows.append(res)
+        print(f"{R:>6.2f} {mass:>6.0f} {v0:>7.0f} {where:>18} {mu:>4.1f} {res['outcome']:>22} "
+              f"{res.get('min_height_above_net_lowest_m', float('nan')):>14.3f} "
+              f"{res['max_penetration_over_radius']:>6.3f} "
+              f"{res['energy_balance_max_rel']:>8.1e} {res['steps']:>5} {wall:>6.1f}"
+              + ("" if sol.success else f"  FAILED: {sol.message}"))
+        if out:
+            out.write_text(json.dumps(rows, indent=1))
     return rows
 
 
@@ -104,6 +110,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16, 32])
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--radius", type=float, default=0.1,
+                    help="body radius [m] (default 0.1: smaller than the 32 x 32 mesh, 0.25 m)")
     ap.add_argument("--json", type=str, default=None)
     ap.add_argument("--capture", action="store_true")
     ap.add_argument("--after", type=float, default=0.1)
@@ -115,7 +123,7 @@ def main(argv=None) -> None:
     print(f"{'meshes':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'rejected':>8} {'s/step':>8} "
           f"{'x 4x4':>6} {'contact ms':>10} {'no broad phase ms':>17} {'gain':>5}")
     for n in a.sizes:
-        run = build_run(parse_scenario(scenario(n, a.steps)))
+        run = build_run(parse_scenario(scenario(n, a.steps, a.radius)))
         m = run.model
         ct = next(f for f in m.extra_forces if isinstance(f, SphereCableContact))
         t0 = time.perf_counter()

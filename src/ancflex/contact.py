@@ -334,7 +334,8 @@ class SphereCableContact:
         self.E_dofs = np.concatenate(dofs)            # (nel, 4, 3): [r0, r0_x, r1, r1_x]
         self.L = np.concatenate(Ls)
         self.nel = self.L.size
-        self._cache_q, self._cache_val = None, None
+        self._cache: list = []    # the last two (q, contacts): the step's start and end
+        self._energy_memo = None  # (q, v, E, dissipation rate) of the last checked step end
         self._touched = False     # the body has touched: the energy control is on from then
         self.n_contacts = 0
 
@@ -401,11 +402,11 @@ class SphereCableContact:
     def _contacts(self, q: np.ndarray):
         """Active contacts at ``q``: elements, ``xi*``, interior flags, gap vectors (the last
         result is kept: force, tangent and energy are asked at the same ``q``)."""
-        key = self._cache_q
-        if key is not None and key.shape == q.shape and np.array_equal(key, q):
-            return self._cache_val
+        for key, val in self._cache:
+            if key.shape == q.shape and np.array_equal(key, q):
+                return val
         out = self._contacts_at(q)
-        self._cache_q, self._cache_val = q.copy(), out
+        self._cache = [(q.copy(), out)] + self._cache[:1]
         return out
 
     def _contacts_at(self, q: np.ndarray):
@@ -624,6 +625,11 @@ class SphereCableContact:
 
     def step_energy_error(self, q0, v0, h, q1, v1) -> float:
         """``E(q1, v1) - E(q0, v0) + D`` of one step (``D``: trapezoidal dissipation)."""
-        E0 = self.model.energy(q0, v0)
-        E1 = self.model.energy(q1, v1)
-        return E1 - E0 + 0.5 * h * (self.dissipation_rate(q0, v0) + self.dissipation_rate(q1, v1))
+        memo = self._energy_memo
+        if memo is not None and np.array_equal(memo[0], q0) and np.array_equal(memo[1], v0):
+            E0, r0 = memo[2], memo[3]
+        else:
+            E0, r0 = self.model.energy(q0, v0), self.dissipation_rate(q0, v0)
+        E1, r1 = self.model.energy(q1, v1), self.dissipation_rate(q1, v1)
+        self._energy_memo = (q1.copy(), v1.copy(), E1, r1)
+        return E1 - E0 + 0.5 * h * (r0 + r1)
