@@ -12,7 +12,7 @@ sees what decides it (case A is symmetric: the body does not slip, every law giv
 run).  Reported per run (``summary.json``, ``<case>_<law>.csv``): the hit point's
 deflection (the material point of the net that was hit first, not the largest nodal
 displacement), the contact state over time and the contact loss, the body's momentum, the
-outcome (caught, slid off past the edge, passed through) and the energy balance
+outcome (caught, slid off past the edge, fell through a mesh) and the energy balance
 ``E(t) + D(t) = E(0)`` (``E`` kinetic + strain + gravity + contact potential, ``D`` the
 energy dissipated by the contact and by Rayleigh damping); see ``docs/net.md``.
 """
@@ -126,10 +126,11 @@ def analyse(model, sol, size, mass: float) -> dict:
     out["contact_fraction"] = float(np.mean(n[after] > 0))
     out["peak_normal_force_N"] = float(fn.max())
     below = ball[after, 2] < low[after]
-    # below the net's lowest point: inside the net's current outline = passed through it
+    # below the net's lowest point inside the net's current outline: through a mesh (the
+    # step control keeps every penetration below max_penetration R: not through a cable)
     inside = [_inside_outline(model, sol.q[i], ball[i, :2]) for i in after[below]]
     if any(inside):
-        out["outcome"] = "passed through"
+        out["outcome"] = "fell through a mesh"
     elif below.any():
         out["outcome"] = "slid off past the edge"
     else:
