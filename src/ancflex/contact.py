@@ -189,7 +189,7 @@ def _hermite_xi(xi: np.ndarray, L: np.ndarray):
 
 #: Newton iterations of the closest-point search on the Hermite curve parameter.
 CLOSEST_POINT_ITERATIONS = 8
-#: Starting samples of the closest-point search (the best one starts Newton).
+#: Starts of the closest-point search (Newton from each; the nearest result is kept).
 CLOSEST_POINT_STARTS = 5
 
 
@@ -274,7 +274,7 @@ class SphereCableContact:
 
     def __init__(self, model, sphere_node: int, radius: float, bodies, *, stiffness="auto",
                  exponent: float = 1.5, damping: float = 0.0, friction: float = 0.0,
-                 friction_velocity: float = 1e-2, stop_fraction: float = 0.25,
+                 friction_velocity: float = 0.1, stop_fraction: float = 0.25,
                  energy: float | None = None, max_penetration: float | None = 0.75,
                  energy_tolerance: float | None = 1e-5, cable_radius: float = 0.0):
         from .elements.cable import Cable
@@ -372,18 +372,22 @@ class SphereCableContact:
         return np.flatnonzero(np.einsum("ki,ki->k", gap, gap) < reach * reach)
 
     def _closest(self, X: np.ndarray, L: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """``xi*`` in [0, 1] for elements ``X`` (k, 4, 3), centres ``c`` (k, 3)."""
+        """``xi*`` in [0, 1] for elements ``X`` (k, 4, 3), centres ``c`` (k, 3).
+
+        The squared distance is a polynomial of degree 6 in ``xi``: up to three local minima.
+        Newton runs from every one of :data:`CLOSEST_POINT_STARTS` evenly spaced starts and the
+        nearest result is kept, so the distance (and the contact potential) is the global
+        minimum, continuous in ``q``, even on an element wrapped around the body.
+        """
         k = X.shape[0]
-        s = np.linspace(0.0, 1.0, CLOSEST_POINT_STARTS)
-        Ns, _, _ = _hermite_xi(np.tile(s, k), np.repeat(L, s.size))
-        P = np.einsum("ma,mai->mi", Ns, np.repeat(X, s.size, axis=0)).reshape(k, s.size, 3)
-        xi = s[np.argmin(np.linalg.norm(P - c[:, None], axis=2), axis=1)]
+        S = CLOSEST_POINT_STARTS
         # the curve as a cubic in xi: r = A0 + A1 xi + A2 xi^2 + A3 xi^3 (power basis)
         Lb = L[:, None]
-        A0, A1 = X[:, 0], Lb * X[:, 1]
+        A0, A1 = X[:, 0] - c, Lb * X[:, 1]
         A2 = -3 * X[:, 0] - 2 * Lb * X[:, 1] + 3 * X[:, 2] - Lb * X[:, 3]
         A3 = 2 * X[:, 0] + Lb * X[:, 1] - 2 * X[:, 2] + Lb * X[:, 3]
-        A0 = A0 - c
+        A0, A1, A2, A3 = (np.repeat(A, S, axis=0) for A in (A0, A1, A2, A3))
+        xi = np.tile(np.linspace(0.0, 1.0, S), k)
         for _ in range(CLOSEST_POINT_ITERATIONS):
             x = xi[:, None]
             d = A0 + x * (A1 + x * (A2 + x * A3))
@@ -393,11 +397,14 @@ class SphereCableContact:
             gp = (p2 * d).sum(1) + (p1 * p1).sum(1)
             # a Newton step where the distance is convex, a gradient step otherwise
             conv = gp > 0
-            step = np.where(conv, g / np.where(conv, gp, 1.0), np.sign(g) * 0.25)
+            step = np.where(conv, g / np.where(conv, gp, 1.0), np.sign(g) * 0.25 / S)
             xi = np.clip(xi - step, 0.0, 1.0)
             if np.all(np.abs(step) < 1e-13):
                 break
-        return xi
+        x = xi[:, None]
+        d = A0 + x * (A1 + x * (A2 + x * A3))
+        best = np.argmin((d * d).sum(1).reshape(k, S), axis=1)
+        return xi.reshape(k, S)[np.arange(k), best]
 
     def _contacts(self, q: np.ndarray):
         """Active contacts at ``q``: elements, ``xi*``, interior flags, gap vectors (the last

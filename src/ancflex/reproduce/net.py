@@ -31,11 +31,11 @@ from ..io import plots
 BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "net_impact.toml"
 
 #: Tangential contact laws compared (overrides of the scenario's ``[[contacts]]`` table).
-#: "stuck": Coulomb friction so large (mu = 10, regularised below 0.05 m/s) that the body
+#: "stuck": Coulomb friction so large (mu = 10, regularised below 0.1 m/s) that the body
 #: cannot slide on the cable.
 LAWS: dict[str, dict] = {"frictionless": {"friction": 0.0},
                          "friction mu=0.3": {"friction": 0.3},
-                         "stuck mu=10": {"friction": 10.0, "friction_velocity": 0.05}}
+                         "stuck mu=10": {"friction": 10.0}}
 
 CSV_COLUMNS = ("t", "n_contacts", "normal_force_N", "penetration_m", "hit_x", "hit_y", "hit_z",
                "ball_x", "ball_y", "ball_z", "px", "py", "pz", "net_lowest_z", "energy_J",

@@ -16,7 +16,7 @@ element direction, any element, :class:`ancflex.contact.SphereContact`) or ``'au
 [N/m^exponent] or ``'auto'`` (closest point only: stops the body's initial kinetic energy, or
 ``energy`` [J], within ``stop_fraction`` (0.25) of the radius against a rigid cable),
 ``exponent`` (default 1.5, Hertz), Hunt-Crossley ``damping`` [s/m] (default 0), Coulomb
-``friction`` (default 0) regularised below ``friction_velocity`` [m/s] (0.01),
+``friction`` (default 0) regularised below ``friction_velocity`` [m/s] (0.1),
 ``max_penetration`` (0.75: steps that penetrate deeper than this fraction of the radius are
 halved; ``false`` turns this control off), ``energy_tolerance`` (1e-5: steps from the first touch on
 whose energy error exceeds this fraction of the body's energy are halved; ``false``: off),
@@ -87,7 +87,7 @@ def _contacts(tables: list[Table]) -> list[dict]:
                     "exponent": t.get("exponent", float, 1.5, check=lambda v: None if v >= 1 else "must be >= 1"),
                     "damping": t.get("damping", float, 0.0, check=non_negative),
                     "friction": t.get("friction", float, 0.0, check=non_negative),
-                    "friction_velocity": t.get("friction_velocity", float, 1e-2, check=positive),
+                    "friction_velocity": t.get("friction_velocity", float, 0.1, check=positive),
                     "stop_fraction": t.get("stop_fraction", float, 0.25,
                                            check=lambda v: None if 0 < v <= 1 else "must be in (0, 1]"),
                     "energy": t.get("energy", float, None, check=positive),
