@@ -16,7 +16,8 @@ _HELP = ("Reproduce one of the seed's examples with figures, results files and a
 @click.option("--scenario", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Scenario file with the example's parameters (default: the built-in one).")
 @click.option("--t-end", type=float, default=None, help="Simulated time [s] (default: the example's).")
-@click.option("--quick", is_flag=True, help="Skip the context runs (sensitivity, Gauss rule, fine mesh).")
+@click.option("--quick", is_flag=True, help="Skip the context runs (falling-plate: sensitivity, Gauss "
+              "rule, fine mesh; net: the contact-law comparison of case B).")
 @click.option("--controller", type=click.Choice(["designed", "heuristic"]), default=None,
               help="flipping-robot: controller designed on the reduced state equation (default) "
                    "or the heuristic self-excitation law.")
@@ -49,6 +50,12 @@ def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | N
                 raise click.BadParameter("must be positive", param_hint="--t-end")
             rcfg.t_end = t_end
         fn(out or f"out/{name}", config=rcfg, progress=progress, log=click.echo)
+    elif name == "net":
+        if t_end is not None:
+            raise click.UsageError("--t-end applies to falling-plate and flipping-robot only")
+        # --quick: the scenario's contact law only (no law comparison for case B)
+        fn(out or f"out/{name}", progress=progress, log=click.echo, scenario=scenario,
+           laws=not quick)
     else:
         if quick or t_end is not None:
             raise click.UsageError("--quick and --t-end apply to falling-plate and flipping-robot only")
