@@ -1,5 +1,10 @@
 """Contact of a rigid sphere with flexible bodies (the seed's body hitting a net).
 
+Two laws.  :class:`SphereCableContact` (cables, 3D): the closest point of every element's
+centre line, friction, stiffness scaled to the body's energy and step control so that no
+body tunnels through a cable (``docs/net.md``).  :class:`SphereContact` (any element,
+plates): the sample-point law below.
+
 Penalty contact of Hunt-Crossley type between a sphere (centre = a node's position, radius
 ``R``) and sample points on the elements of the flexible bodies (``n_points`` Gauss points
 per element along cables, ``n_points x n_points`` on plates):
@@ -417,10 +422,9 @@ class SphereCableContact:
         return out
 
     def _contacts_at(self, q: np.ndarray):
-        reach_extra = 0.0
         X = q[self.E_dofs]
         c = q[self.c_dofs]
-        cand = self._candidates(X, c, self.R + reach_extra)
+        cand = self._candidates(X, c, self.R)
         if cand.size == 0:
             return cand, np.zeros(0), np.zeros(0, bool), np.zeros((0, 3))
         Xc, Lc = X[cand], self.L[cand]
