@@ -36,8 +36,9 @@ from ancflex.scenarios.loader import parse_scenario
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "net_impact.toml"
 
 
-def scenario(n: int, steps: int, radius: float) -> dict:
+def scenario(n: int, steps: int, radius: float, newton: str = "full") -> dict:
     d = tomllib.loads(EXAMPLE.read_text())
+    d["dynamics"]["newton"] = newton
     d["contacts"][0]["radius"] = radius
     d["bodies"][0]["meshes"] = [n, n]
     d["bodies"][0]["elements_per_cell"] = 1
@@ -113,6 +114,8 @@ def main(argv=None) -> None:
     ap.add_argument("--radius", type=float, default=0.1,
                     help="body radius [m] (default 0.1: smaller than the 32 x 32 mesh, 0.25 m)")
     ap.add_argument("--json", type=str, default=None)
+    ap.add_argument("--newton", choices=["full", "modified"], default="full",
+                    help="Newton iteration of the integrator (modified: re-used factorisations)")
     ap.add_argument("--capture", action="store_true")
     ap.add_argument("--after", type=float, default=0.1)
     a = ap.parse_args(argv)
@@ -123,7 +126,7 @@ def main(argv=None) -> None:
     print(f"{'meshes':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'rejected':>8} {'s/step':>8} "
           f"{'x 4x4':>6} {'contact ms':>10} {'no broad phase ms':>17} {'gain':>5}")
     for n in a.sizes:
-        run = build_run(parse_scenario(scenario(n, a.steps, a.radius)))
+        run = build_run(parse_scenario(scenario(n, a.steps, a.radius, a.newton)))
         m = run.model
         ct = next(f for f in m.extra_forces if isinstance(f, SphereCableContact))
         t0 = time.perf_counter()

@@ -206,8 +206,9 @@ def run(out: str | Path = "out/net", *, config=None, progress=None, log=print,
             loss = res.get("contact_loss_s")
             log(f"  case {label}, {law}: contact at t = {tc:.4f} s, {res['outcome']}; hit point "
                 f"deflection max {res.get('hit_point_deflection_max_m', float('nan')):.3f} m, "
-                f"contact lost at {'never' if loss is None else f'{loss:.4f} s'}, momentum kept "
-                f"{100 * res['momentum_retained']:.0f} %, energy balance "
+                f"contact first lost at {'never' if loss is None else f'{loss:.4f} s'}, the net took "
+                f"{100 * res.get('contact_impulse_over_initial_momentum', 0.0):.0f} % of the "
+                f"momentum, energy balance "
                 f"{res['energy_balance_max_rel']:.1e} ({wall:.1f} s wall)")
             if res["outcome"] != "caught":
                 warnings.warn(f"net case {label} ({law}): the body {res['outcome']}", stacklevel=2)
