@@ -5,7 +5,8 @@ The seed's net (8 m x 8 m, corners pinned, one cable element per mesh side) refi
 8 m/s) of radius ``--radius`` (default 0.1 m: a body wider than a mesh, as the seed's 0.3 m
 on the 0.25 m meshes of 32 x 32, is touched by strongly wrapped elements whose closest point
 can jump, see docs/net.md) starting in contact.  For each size: coordinates, elements, steps, wall time
-per accepted step of the whole integrator (Newton, sparse solve, step control), and the cost
+per accepted step of the whole integrator (Newton, sparse solve, step control) with full and
+with modified Newton (factorisations re-used, ``[dynamics] newton = "modified"``), and the cost
 of one contact evaluation (force + tangent) with the Bezier-box broad phase against the same
 closest-point search over every element (no broad phase), side by side in this run.
 
@@ -114,8 +115,6 @@ def main(argv=None) -> None:
     ap.add_argument("--radius", type=float, default=0.1,
                     help="body radius [m] (default 0.1: smaller than the 32 x 32 mesh, 0.25 m)")
     ap.add_argument("--json", type=str, default=None)
-    ap.add_argument("--newton", choices=["full", "modified"], default="full",
-                    help="Newton iteration of the integrator (modified: re-used factorisations)")
     ap.add_argument("--capture", action="store_true")
     ap.add_argument("--after", type=float, default=0.1)
     a = ap.parse_args(argv)
@@ -124,28 +123,34 @@ def main(argv=None) -> None:
         return
     rows = []
     print(f"{'meshes':>7} {'ndof':>6} {'elements':>8} {'steps':>5} {'rejected':>8} {'s/step':>8} "
-          f"{'x 4x4':>6} {'contact ms':>10} {'no broad phase ms':>17} {'gain':>5}")
+          f"{'x 4x4':>6} {'modified s/step':>15} {'full/mod':>8} {'contact ms':>10} "
+          f"{'no broad phase ms':>17} {'gain':>5}")
     for n in a.sizes:
-        run = build_run(parse_scenario(scenario(n, a.steps, a.radius, a.newton)))
-        m = run.model
-        ct = next(f for f in m.extra_forces if isinstance(f, SphereCableContact))
-        t0 = time.perf_counter()
-        sol = simulate(m, run.t_span, run.h, progress=False, **run.options)
-        wall = time.perf_counter() - t0
-        per = wall / max(sol.stats["n_steps"], 1)
-        cbp, cno = contact_cost(ct, sol.q[-1], sol.v[-1])
+        per = {}
+        for newton in ("full", "modified"):
+            run = build_run(parse_scenario(scenario(n, a.steps, a.radius, newton)))
+            m = run.model
+            ct = next(f for f in m.extra_forces if isinstance(f, SphereCableContact))
+            t0 = time.perf_counter()
+            sol = simulate(m, run.t_span, run.h, progress=False, **run.options)
+            per[newton] = (time.perf_counter() - t0) / max(sol.stats["n_steps"], 1)
+            if newton == "full":
+                stats = sol.stats
+                cbp, cno = contact_cost(ct, sol.q[-1], sol.v[-1])
         rows.append({"meshes": n, "ndof": int(m.ndof), "elements": int(ct.nel),
-                     "steps": int(sol.stats["n_steps"]), "rejected": int(sol.stats["n_rejected"]),
-                     "s_per_step": per, "contact_eval_s": cbp, "contact_eval_all_elements_s": cno})
+                     "steps": int(stats["n_steps"]), "rejected": int(stats["n_rejected"]),
+                     "s_per_step": per["full"], "s_per_step_modified_newton": per["modified"],
+                     "contact_eval_s": cbp, "contact_eval_all_elements_s": cno})
         base = rows[0]["s_per_step"]
-        print(f"{n:>4}x{n:<2} {m.ndof:>6} {ct.nel:>8} {sol.stats['n_steps']:>5} "
-              f"{sol.stats['n_rejected']:>8} {per:>8.3f} {per / base:>6.1f} {1e3 * cbp:>10.2f} "
+        print(f"{n:>4}x{n:<2} {m.ndof:>6} {ct.nel:>8} {stats['n_steps']:>5} "
+              f"{stats['n_rejected']:>8} {per['full']:>8.3f} {per['full'] / base:>6.1f} "
+              f"{per['modified']:>15.3f} {per['full'] / per['modified']:>8.1f} {1e3 * cbp:>10.2f} "
               f"{1e3 * cno:>17.2f} {cno / cbp:>5.1f}")
     if len(rows) > 1:
         r0, r1 = rows[0], rows[-1]
         slope = np.log(r1["s_per_step"] / r0["s_per_step"]) / np.log(r1["ndof"] / r0["ndof"])
-        print(f"time per step grows like ndof^{slope:.2f} from {r0['meshes']}x{r0['meshes']} to "
-              f"{r1['meshes']}x{r1['meshes']}")
+        print(f"time per step (full Newton) grows like ndof^{slope:.2f} from "
+              f"{r0['meshes']}x{r0['meshes']} to {r1['meshes']}x{r1['meshes']}")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
 
