@@ -11,21 +11,42 @@ from .craig_bampton import (
                             ReducedModel,
                             reduce,
 )
+from .ecsw import ECSWForce, train_ecsw
 from .enrichment import POD, Enrichment, LoadRitz, ModalDerivatives, ReferenceShape, TangentModes
 from .tensors import ReducedTensorForce, TensorMemoryError
+from .vector import (
+                            NonlinearRitz,
+                            VectorEnrichment,
+                            VectorPOD,
+                            VectorReducedModel,
+                            VectorTangentModes,
+                            load_snapshot_sets,
+                            reduce_vector,
+                            save_snapshot_set,
+)
 
 __all__ = [
                             "POD",
                             "ComponentBasis",
+                            "ECSWForce",
                             "Enrichment",
                             "FullOrderNonlinearForce",
                             "LoadRitz",
                             "ModalDerivatives",
+                            "NonlinearRitz",
                             "ProjectionWarning",
                             "ReducedModel",
                             "ReducedTensorForce",
                             "ReferenceShape",
                             "TangentModes",
                             "TensorMemoryError",
+                            "VectorEnrichment",
+                            "VectorPOD",
+                            "VectorReducedModel",
+                            "VectorTangentModes",
+                            "load_snapshot_sets",
                             "reduce",
+                            "reduce_vector",
+                            "save_snapshot_set",
+                            "train_ecsw",
 ]

@@ -1,0 +1,232 @@
+"""Energy-conserving sampling and weighting (ECSW) of the Green-Lagrange force.
+
+Farhat, Chapman and Avery, "Structure-preserving, stability, and accuracy properties of the
+energy-conserving sampling and weighting method for the hyper reduction of nonlinear finite
+element dynamic models", IJNME 102 (2015) 1077-1110.
+
+The reduced Green-Lagrange force is a sum over elements, ``T^T Q_nl(T e) = sum_e T_e^T
+Q_e(T_e e)`` (``T_e``: the element's rows of the basis). ECSW keeps a sample ``E`` of elements
+with weights ``w_e > 0``,
+
+.. math::
+
+    \\tilde F(e) = \\sum_{e \\in E} w_e\\, T_e^T Q_e(T_e e), \\qquad
+    \\tilde K(e) = \\sum_{e \\in E} w_e\\, T_e^T K_e(T_e e)\\, T_e,
+
+chosen by a non-negative least-squares fit of the per-element contributions to the exact
+projected force over training snapshots: ``min ||C w - b||`` with ``w >= 0``, stopped as soon
+as ``||C w - b|| <= tol ||b||`` (greedy, sparse NNLS: the element with the largest positive
+correlation with the residual joins, then ``scipy.optimize.nnls`` on the sample). Each
+snapshot's block of rows is scaled by its own force norm. Because ``tilde F`` is the gradient
+of ``sum w_e U_e(T_e e)`` with ``w_e >= 0``, the hyper-reduced model stays Lagrangian: energy is
+conserved (undamped, rho_inf = 1) and the tangent is symmetric. The online cost is that of the
+sampled elements only, independent of the mesh size.
+
+With every element at weight 1 (:meth:`ECSWForce.all_elements`) it is the exact projection.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.optimize import nnls
+
+from ..errors import InputError
+
+
+def _subset_family(fam, idx: np.ndarray):
+    """A family instance on the elements ``idx`` of ``fam`` (None if the family cannot be cut)."""
+    from ..elements.plate import Plate
+    if type(fam) is Plate:
+        return Plate(fam.X0[idx], fam.size[idx], fam.material, fam.h, quadrature=fam.quadrature)
+    return None
+
+
+class _GroupSample:
+    """One element group's sample: family on the sampled elements, weights, basis rows."""
+
+    def __init__(self, red, g, idx: np.ndarray, w: np.ndarray):
+        d = red.dim
+        self.idx = np.asarray(idx, dtype=int)
+        self.w = np.asarray(w, dtype=float)
+        sub = _subset_family(g.family, self.idx)
+        if sub is None:                             # not cuttable: every element, weight 1
+            self.idx = np.arange(g.family.nel)
+            self.w = np.ones(self.idx.size)
+            sub = g.family
+        self.family = sub
+        conn = g.scalar_conn[self.idx]              # (ns, nsh)
+        self.nsh = conn.shape[1]
+        dofs = (conn[:, :, None] * d + np.arange(d)).reshape(len(self.idx), -1)
+        self.Te = np.ascontiguousarray(red.T[dofs])  # (ns, nsh*d, n)
+        self.wTeT = np.ascontiguousarray(self.w[:, None, None] * self.Te.transpose(0, 2, 1))
+        self.dim = d
+
+    def coords(self, e: np.ndarray) -> np.ndarray:
+        return (self.Te @ e).reshape(len(self.idx), self.nsh, self.dim)
+
+    def force(self, e):
+        Qe = self.family.nonlinear_force(self.coords(e)).reshape(len(self.idx), -1)
+        return np.einsum("enk,ek->n", self.wTeT, Qe)
+
+    def force_and_tangent(self, e):
+        Qe, Ke = self.family.nonlinear_force_and_tangent_blocks(self.coords(e))
+        ns, m = len(self.idx), self.nsh * self.dim
+        Qe = Qe.reshape(ns, m)
+        Ke = Ke.transpose(0, 1, 3, 2, 4).reshape(ns, m, m)
+        F = np.einsum("enk,ek->n", self.wTeT, Qe)
+        K = np.einsum("enk,ekm->nm", self.wTeT @ Ke, self.Te)
+        return F, K
+
+    def energy(self, e) -> float:
+        return float(self.w @ self.family.nonlinear_energy(self.coords(e)))
+
+
+class ECSWForce:
+    """The hyper-reduced Green-Lagrange force of a vector reduced model (see the module).
+
+    ``weights``: one array per element group of the full model (length ``nel``, zeros for
+    elements not sampled). Replaces ``red.nonlinear``; works on reduced coordinates alone.
+    """
+
+    needs_full_state = False
+
+    def __init__(self, reduced, weights: list[np.ndarray], info: dict | None = None):
+        self.reduced = reduced
+        self.model = reduced.model
+        if len(weights) != len(self.model.groups):
+            raise InputError(f"ECSW: {len(weights)} weight arrays for {len(self.model.groups)} "
+                             "element groups")
+        self.weights = [np.asarray(w, dtype=float) for w in weights]
+        self.groups = []
+        for g, w in zip(self.model.groups, self.weights):
+            if w.shape != (g.family.nel,) or np.any(w < 0):
+                raise InputError("ECSW weights must be non-negative, one per element")
+            idx = np.flatnonzero(w > 0)
+            if idx.size:
+                self.groups.append(_GroupSample(reduced, g, idx, w[idx]))
+        self.info = dict(info or {})
+        self.n_evaluations = 0
+
+    @classmethod
+    def all_elements(cls, reduced) -> ECSWForce:
+        """Every element at weight 1: the exact Galerkin projection."""
+        return cls(reduced, [np.ones(g.family.nel) for g in reduced.model.groups],
+                   {"method": "all elements"})
+
+    @property
+    def n_sampled(self) -> int:
+        return int(sum(len(gs.idx) for gs in self.groups))
+
+    @property
+    def n_elements(self) -> int:
+        return int(sum(g.family.nel for g in self.model.groups))
+
+    def force(self, e: np.ndarray, q=None) -> np.ndarray:
+        self.n_evaluations += 1
+        out = np.zeros(self.reduced.ndof)
+        for gs in self.groups:
+            out += gs.force(e)
+        return out
+
+    def force_and_tangent(self, e: np.ndarray, q=None):
+        self.n_evaluations += 1
+        n = self.reduced.ndof
+        F, K = np.zeros(n), np.zeros((n, n))
+        for gs in self.groups:
+            f, k = gs.force_and_tangent(e)
+            F += f
+            K += k
+        return F, 0.5 * (K + K.T)
+
+    def energy(self, e: np.ndarray) -> float:
+        return float(sum(gs.energy(e) for gs in self.groups))
+
+    def summary(self) -> str:
+        s = f"ECSW: {self.n_sampled} of {self.n_elements} elements"
+        if "residual" in self.info:
+            s += f" (training residual {self.info['residual']:.2e}, tol {self.info['tol']:g})"
+        return s
+
+
+def _element_contributions(red, E: np.ndarray):
+    """``C`` (n_snap * n, n_el): per-element reduced force ``T_e^T Q_e(T_e e_s)`` of every
+    snapshot, stacked; columns ordered group by group, elements in order."""
+    model = red.model
+    cols = []
+    for g in model.groups:
+        gs = _GroupSample(red, g, np.arange(g.family.nel), np.ones(g.family.nel))
+        blk = np.empty((E.shape[0], red.ndof, len(gs.idx)))
+        for s, e in enumerate(E):
+            Qe = gs.family.nonlinear_force(gs.coords(e)).reshape(len(gs.idx), -1)
+            blk[s] = np.einsum("enk,ek->ne", gs.wTeT, Qe)
+        cols.append(blk)
+    C = np.concatenate(cols, axis=2)                   # (n_snap, n, n_el)
+    return C
+
+
+def greedy_nnls(C: np.ndarray, b: np.ndarray, tol: float, max_elements: int | None = None):
+    """Sparse non-negative least squares: ``w >= 0`` with few non-zeros and
+    ``||C w - b|| <= tol ||b||`` (or ``max_elements`` reached, or no progress possible)."""
+    n = C.shape[1]
+    w = np.zeros(n)
+    active: list[int] = []
+    bn = float(np.linalg.norm(b))
+    r = b.copy()
+    cn = np.linalg.norm(C, axis=0)
+    cn[cn == 0] = 1.0
+    cap = n if max_elements is None else min(n, int(max_elements))
+    while float(np.linalg.norm(r)) > tol * bn and len(active) < cap:
+        g = (C.T @ r) / cn
+        g[active] = -np.inf
+        j = int(np.argmax(g))
+        if not g[j] > 0:
+            break
+        active.append(j)
+        z, _ = nnls(C[:, active], b, maxiter=50 * len(active) + 100)
+        keep = z > 0
+        active = [a for a, k in zip(active, keep) if k]
+        w[:] = 0.0
+        w[active] = z[keep]
+        r = b - C @ w
+    return w, float(np.linalg.norm(r)) / max(bn, 1e-300)
+
+
+def train_ecsw(red, snapshots, *, tol: float = 1e-3, max_elements: int | None = None,
+               every: int = 1) -> ECSWForce:
+    """ECSW weights for ``red`` from training snapshots.
+
+    ``snapshots``: full states (n, full ndof) or reduced states (n, red.ndof), a list of such
+    arrays, or HDF5 snapshot sets (dataset ``q``, full states); full states are projected on
+    the basis (``red.project``). ``tol`` is the relative training residual at which the greedy
+    NNLS stops; ``max_elements`` caps the sample size.
+    """
+    from .vector import load_snapshot_sets
+    if not 0.0 < float(tol) < 1.0:
+        raise InputError(f"ECSW: tol must lie in (0, 1), got {tol!r}")
+    t0 = time.perf_counter()
+    if isinstance(snapshots, np.ndarray) and snapshots.ndim == 2 and snapshots.shape[1] == red.ndof:
+        sets = [snapshots]
+    else:
+        raw = snapshots if isinstance(snapshots, (list, tuple)) else [snapshots]
+        sets = []
+        for s in raw:
+            if isinstance(s, np.ndarray) and s.ndim == 2 and s.shape[1] == red.ndof:
+                sets.append(s)
+            else:
+                sets.extend(red.project(Q) for Q in load_snapshot_sets([s], red.model.ndof))
+    E = np.concatenate([np.atleast_2d(s)[::int(every)] for s in sets], axis=0)
+    C = _element_contributions(red, E)               # (ns, n, nel)
+    b = C.sum(axis=2)                                 # exact projected force per snapshot
+    scale = np.linalg.norm(b, axis=1)
+    scale[scale == 0] = 1.0
+    C = (C / scale[:, None, None]).reshape(-1, C.shape[2])
+    b = (b / scale[:, None]).ravel()
+    w, res = greedy_nnls(C, b, float(tol), max_elements)
+    weights, k = [], 0
+    for g in red.model.groups:
+        weights.append(w[k:k + g.family.nel])
+        k += g.family.nel
+    info = {"method": "greedy NNLS", "tol": float(tol), "residual": res,
+            "n_snapshots": int(E.shape[0]), "train_time": time.perf_counter() - t0}
+    return ECSWForce(red, weights, info)
