@@ -68,6 +68,7 @@ class Config:
     pin: str = "corner_00"
     tilt_deg: float = 0.0      # release angle: rotation about the edge x = 0 (the Y axis)
     perturb: float = 0.0       # initial Z offset of corner_11 [m]
+    spin: float = 0.0          # initial rigid angular velocity about the Y axis through the pin [rad/s]
 
     def label(self) -> str:
         s = [f"{self.n}x{self.n}"]
@@ -81,6 +82,8 @@ class Config:
             s.append(f"tilt {self.tilt_deg:g}deg")
         if self.perturb:
             s.append(f"dz={self.perturb:g}m")
+        if self.spin:
+            s.append(f"spin {self.spin:g}rad/s")
         return " ".join(s)
 
 
@@ -97,6 +100,14 @@ def build(cfg: Config):
         q0 = model.reference_coordinates().copy()
         q0[model.dofs(body.node_set("corner_11"), ("r",), [2])] += cfg.perturb
         model.set_initial_coordinates(q0)
+    if cfg.spin:
+        # rigid velocity field omega x (r - r_pin) on positions, omega x r_,k on gradients
+        w = np.array([0.0, cfg.spin, 0.0])
+        kinds = [k for ks in model.node_kinds for k in ks]
+        X = model.reference_coordinates().reshape(-1, 3)
+        pin = X[int(model.dofs(body.node_set(cfg.pin), ("r",))[0]) // 3]
+        arm = np.where(np.array([k == "r" for k in kinds])[:, None], X - pin, X)
+        model.set_initial_velocity(np.cross(w, arm).ravel())
     model.finalize()
     return model, body
 

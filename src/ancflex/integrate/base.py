@@ -542,7 +542,7 @@ class _Recorder:
 
 def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
              method: str | type[Integrator] = "generalized-alpha",
-             events: Sequence = (), writer: Any = None, callback=None,
+             events: Sequence = (), writer: Any = None, callback=None, observers: Sequence = (),
              progress: bool | None = None, throw: bool = True, blas_threads: int | None = 1,
              metadata: dict | None = None, **options) -> Solution:
     """Integrate a constrained mechanical system over ``t_span`` with nominal step ``h``.
@@ -567,6 +567,10 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
         is (not closed).  Every accepted step is appended as it is taken.
     callback : callable ``callback(integrator) -> bool | None``, optional
         Called after every accepted step; a true return value stops the run (status 2).
+    observers : sequence of callables ``ob(integrator)``, optional
+        Called at the initial state and after every accepted step (they cannot stop the run);
+        ``ob.finish(solution)`` is called at the end when it exists (e.g. the error indicator
+        of a reduced model, :mod:`ancflex.reduction.indicator`).
     progress : bool, optional
         tqdm progress bar; default: only when stderr is a terminal.
     throw : bool
@@ -626,6 +630,8 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
                               energy=e, h=st.h, n_newton=st.n_newton)
 
         record(integ.state)
+        for ob in observers:
+            ob(integ)
         bar = None
         if progress is None:
             progress = sys.stderr.isatty()
@@ -642,6 +648,8 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
                 if msg is not None:
                     break
                 record(integ.state)
+                for ob in observers:
+                    ob(integ)
                 for ev in integ.events_fired[n_fired:]:
                     if writer is not None:
                         writer.add_event(ev)
@@ -671,6 +679,9 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
             constraint_residual=np.array(rec.c), velocity_constraint_residual=np.array(rec.cv),
             energy=energy, h=np.array(rec.h), events=list(integ.events_fired), status=status,
             message=message, success=status >= 0, stats=stats)
+        for ob in observers:
+            if hasattr(ob, "finish"):
+                ob.finish(solution)
         if writer is not None:
             writer.finish(status=status, message=message, stats=stats)
     finally:

@@ -1,0 +1,205 @@
+"""A posteriori error indicator of a reduced run: how far is it from the full model?
+
+The reduced solution ``e(t)`` satisfies the projected equations exactly, not the full ones. At
+the expanded state ``q = T e``, ``v = T de``, ``a = T dde`` the full equations leave the defect
+
+.. math::
+
+    r(t) = f(t, q, v) - M a - C_q(q)^T \\lambda,
+
+(``T^T r = 0`` up to the Newton tolerance, so ``r`` is what the basis cannot hold). The true
+error ``eps = q_full - T e`` obeys, linearised about the reduced trajectory,
+
+.. math::
+
+    M \\ddot\\varepsilon + D \\dot\\varepsilon + K(q) \\varepsilon + C_q^T \\mu = r(t),
+    \\qquad C_q \\varepsilon = 0,
+
+with ``K = -df/dq``, ``D = -df/dv`` of the full model. :class:`ErrorIndicator` integrates this
+with the trapezoidal (average-acceleration Newmark) rule on the check times (every ``every``
+accepted steps), starting from the projection error of the initial state, and reports the
+largest nodal position error ``max_n |eps_r,n|`` [m] and that divided by the body size
+``length`` (the estimate of the relative position error). Each check costs one full residual,
+one full tangent and one sparse factorisation (mesh-dependent, but only every ``every`` steps).
+``mode="drift"`` drops ``K`` and ``D`` (double integral of ``M^{-1} r``: cheaper, no tangent).
+
+Why it can work: the error of a reduced model is driven by the defect ``r``; the linearised
+error equation turns the defect into a displacement with the model's own inertia and stiffness
+(a stiff membrane defect gives a small static error, a soft one accumulates). It neglects the
+non-linear growth of large errors, so it is an estimate, not a bound; how well it tracks the
+true error on the falling plate is measured in docs/falling_plate_study.md.
+
+Used as an observer of :func:`ancflex.integrate.simulate` (``observers=[ErrorIndicator(red)]``);
+``ancflex run`` of a reduced scenario attaches one (``[reduction] indicator*`` keys), prints
+its summary and writes it to ``results.h5`` (group ``/reduction/indicator``).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import AncflexWarning, InputError
+
+
+class ReductionErrorWarning(AncflexWarning):
+    """The error indicator of a reduced run passed its threshold."""
+
+
+class ErrorIndicator:
+    """Observer estimating the position error of a reduced run (see the module docstring).
+
+    Parameters
+    ----------
+    reduced : ReducedModel or VectorReducedModel
+    every : int
+        Check every ``every`` accepted steps (and at the first state).
+    threshold : float
+        Warn (once, :class:`ReductionErrorWarning`) when the relative estimate passes it.
+    length : float, optional
+        Length scale of the relative error [m]; default: the largest side of the bounding box
+        of the reference node positions.
+    mode : ``"linear"`` (default) or ``"drift"``
+    """
+
+    def __init__(self, reduced, every: int = 10, threshold: float = 0.05,
+                 length: float | None = None, mode: str = "linear"):
+        if isinstance(every, bool) or int(every) < 1:
+            raise InputError(f"ErrorIndicator: every must be a count >= 1, got {every!r}")
+        if not float(threshold) > 0:
+            raise InputError(f"ErrorIndicator: threshold must be positive, got {threshold!r}")
+        if mode not in ("linear", "drift"):
+            raise InputError(f"ErrorIndicator: mode must be 'linear' or 'drift', got {mode!r}")
+        self.red = reduced
+        self.model = m = reduced.model
+        self.every = int(every)
+        self.threshold = float(threshold)
+        self.mode = mode
+        self.M = sp.csr_array(m.mass())
+        pos = []
+        for n, kinds in enumerate(m.node_kinds):
+            if "r" in kinds:
+                s = m.scalar_index(n, "r")
+                pos.append(s)
+        self.pos_dofs = (np.asarray(pos)[:, None] * m.dim + np.arange(m.dim)).ravel()
+        if length is None:
+            X = m.reference_coordinates()[self.pos_dofs].reshape(-1, m.dim)
+            length = float(np.max(X.max(axis=0) - X.min(axis=0)))
+        if not length > 0:
+            raise InputError(f"ErrorIndicator: length must be positive, got {length!r}")
+        self.length = float(length)
+        self._n = 0
+        self._state = None
+        self.t: list[float] = []
+        self.estimate: list[float] = []          # [m]
+        self.residual: list[float] = []          # ||r|| / ||f_ext||
+        self.warned_at: float | None = None
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _solve(self, A, Cq, rhs):
+        m = Cq.shape[0]
+        if m:
+            Z = sp.bmat([[sp.csr_array(A), Cq.T], [Cq, None]], format="csc")
+            x = spla.spsolve(Z, np.concatenate([rhs, np.zeros(m)]))
+            return x[:A.shape[0]]
+        return spla.spsolve(sp.csc_array(A), rhs)
+
+    def _position_error(self, eps) -> float:
+        d = self.model.dim
+        return float(np.max(np.linalg.norm(eps[self.pos_dofs].reshape(-1, d), axis=1)))
+
+    def __call__(self, integ) -> None:
+        k = self._n
+        self._n += 1
+        if k % self.every:
+            return
+        st = integ.state
+        self.check(st.t, st.q, st.v, st.a, st.lam)
+
+    def check(self, t: float, e, de, dde, lam) -> float:
+        """One check at a reduced state; returns the relative estimate."""
+        red, m = self.red, self.model
+        q, v, a = red.expand(e), red.expand(de), red.expand(dde)
+        Cq = sp.csr_array(m.constraint_jacobian(t, q)) if m.n_constraints() else sp.csr_array((0, m.ndof))
+        f = m.force(t, q, v)
+        r = f - self.M @ a
+        if Cq.shape[0]:
+            r = r - Cq.T @ np.asarray(lam, dtype=float)[:Cq.shape[0]]
+        fref = max(float(np.linalg.norm(m.external_force(t, q, v))), 1e-300)
+        if self._state is None:
+            q0, v0 = m.initial_state()
+            eps, deps = q0 - q, v0 - v
+            dd = self._solve(self.M, Cq, r)
+        else:
+            t0, eps0, deps0, dd0 = self._state
+            h = t - t0
+            if h <= 0:
+                return self.estimate[-1] / self.length
+            if self.mode == "linear":
+                K, D = m.force_jacobians(t, q, v)
+                K = sp.csr_array(K)
+                A = K + (4.0 / h**2) * self.M
+                rhs = r + self.M @ (4.0 / h**2 * eps0 + 4.0 / h * deps0 + dd0)
+                if D is not None:
+                    D = sp.csr_array(D)
+                    A = A + (2.0 / h) * D
+                    rhs = rhs + D @ (2.0 / h * eps0 + deps0)
+                eps = self._solve(A, Cq, rhs)
+                deps = 2.0 / h * (eps - eps0) - deps0
+                dd = 4.0 / h**2 * (eps - eps0) - 4.0 / h * deps0 - dd0
+            else:
+                dd = self._solve(self.M, Cq, r)
+                deps = deps0 + 0.5 * h * (dd0 + dd)
+                eps = eps0 + h * deps0 + 0.25 * h**2 * (dd0 + dd)
+        self._state = (t, eps, deps, dd)
+        est = self._position_error(eps)
+        self.t.append(float(t))
+        self.estimate.append(est)
+        self.residual.append(float(np.linalg.norm(r)) / fref)
+        rel = est / self.length
+        if rel > self.threshold and self.warned_at is None:
+            self.warned_at = float(t)
+            warnings.warn(f"reduced model: the error indicator estimates a position error of "
+                          f"{rel:.1%} of the body size ({est:.3g} m) at t = {t:.4g} s, above the "
+                          f"threshold {self.threshold:.1%}; enlarge the basis (more modes, POD of "
+                          "related runs) or run the full model", ReductionErrorWarning, stacklevel=2)
+        return rel
+
+    def finish(self, solution=None) -> None:
+        """Called by ``simulate`` at the end (nothing to do: the data are kept as they come)."""
+
+    # -- output ------------------------------------------------------------------------------
+    def as_arrays(self) -> dict[str, np.ndarray]:
+        return {"t": np.asarray(self.t), "estimate": np.asarray(self.estimate),
+                "relative_estimate": np.asarray(self.estimate) / self.length,
+                "residual": np.asarray(self.residual)}
+
+    def summary(self) -> str:
+        if not self.t:
+            return "error indicator: no check made"
+        rel = np.asarray(self.estimate) / self.length
+        i = int(np.argmax(rel))
+        s = (f"error indicator ({self.mode}, every {self.every} steps, {len(self.t)} checks): "
+             f"estimated position error max {rel[i]:.2%} of {self.length:.3g} m at t = "
+             f"{self.t[i]:.4g} s, final {rel[-1]:.2%}")
+        if self.warned_at is not None:
+            s += f"; ABOVE the threshold {self.threshold:.1%} from t = {self.warned_at:.4g} s"
+        return s
+
+    def write(self, path) -> None:
+        """Store the checks in ``path`` (an HDF5 results file) under ``/reduction/indicator``."""
+        import h5py
+        with h5py.File(path, "a") as f:
+            g = f.require_group("reduction")
+            if "indicator" in g:
+                del g["indicator"]
+            gi = g.create_group("indicator")
+            for k, v in self.as_arrays().items():
+                gi.create_dataset(k, data=v)
+            gi.attrs.update({"every": self.every, "threshold": self.threshold,
+                             "length": self.length, "mode": self.mode,
+                             "warned_at": np.nan if self.warned_at is None else self.warned_at,
+                             "description": "estimate: max nodal position error [m] from the "
+                             "linearised error equation driven by the full residual at T e"})

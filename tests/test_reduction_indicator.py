@@ -1,0 +1,90 @@
+"""Error indicator of reduced runs (issue 8): the full residual at the expanded state, turned
+into a position-error estimate by the linearised error equation.
+
+Truths: for a complete basis the defect vanishes, so the estimate is zero (round-off); with
+modes removed the defect is non-zero and the estimate grows; for the seed's plate it follows
+the true error (reduced vs full) within a factor 3 over the first 0.1 s.
+"""
+from __future__ import annotations
+
+import warnings
+
+import h5py
+import numpy as np
+import pytest
+
+import ancflex
+from ancflex.integrate import simulate
+from ancflex.reduction import reduce
+from ancflex.reduction.indicator import ErrorIndicator, ReductionErrorWarning
+
+SEED = ["corner_00", "corner_11"]
+T, H = 0.1, 1e-3
+
+
+@pytest.fixture(scope="module")
+def plate():
+    m = ancflex.Model()
+    b = m.add_mesh(ancflex.rectangular_plate(0.3, 0.3, 2, 2), name="plate", thickness=0.01,
+                   material=ancflex.Material(E=1e5, rho=7810.0, nu=0.3))
+    m.fix(b.node_set("corner_00"))
+    m.set_gravity([0.0, 0.0, -9.81])
+    m.finalize()
+    full = simulate(m, (0.0, T), H, rho_inf=0.9, progress=False)
+    return m, full
+
+
+def _run(model, modes, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        red = reduce(model, boundary=SEED, modes=modes)
+        ob = ErrorIndicator(red, every=5, **kw)
+        sol = simulate(red, (0.0, T), H, rho_inf=0.9, progress=False, observers=[ob])
+    return red, ob, sol
+
+
+def test_indicator_zero_for_complete_basis(plate):
+    model, _ = plate
+    _, ob, _ = _run(model, "all")
+    assert len(ob.t) == 21
+    assert max(ob.estimate) / ob.length < 1e-9
+
+
+def test_indicator_grows_when_modes_are_removed_and_tracks_true_error(plate):
+    model, full = plate
+    finals = {}
+    for modes in ("all", 3, 0):
+        red, ob, sol = _run(model, modes)
+        finals[modes] = ob.estimate[-1]
+        if modes == "all":
+            continue
+        Q = red.expand(sol.q)
+        for tc, est in zip(ob.t, ob.estimate):
+            i = int(np.argmin(np.abs(sol.t - tc)))
+            true = np.max(np.linalg.norm((Q[i] - full.q[i])[ob.pos_dofs].reshape(-1, 3), axis=1))
+            if true > 1e-3 * ob.length:         # judged where the error is measurable
+                assert true / 3 <= est <= 3 * true, (modes, tc, est, true)
+    assert finals["all"] < 1e-9 * finals[3] and finals[3] < finals[0]
+
+
+def test_indicator_warns_and_writes(plate, tmp_path):
+    model, _ = plate
+    with pytest.warns(ReductionErrorWarning, match="above the threshold"):
+        red = reduce(model, boundary=SEED, modes=0)
+        ob = ErrorIndicator(red, every=5, threshold=0.01)
+        simulate(red, (0.0, T), H, rho_inf=0.9, progress=False, observers=[ob])
+    assert ob.warned_at is not None and "ABOVE" in ob.summary()
+    p = tmp_path / "r.h5"
+    ob.write(p)
+    with h5py.File(p, "r") as f:
+        g = f["reduction/indicator"]
+        assert np.allclose(g["estimate"][()], ob.estimate)
+        assert g.attrs["threshold"] == 0.01
+
+
+def test_indicator_bad_input(plate):
+    model, _ = plate
+    red = reduce(model, boundary=SEED, modes=1)
+    for kw in ({"every": 0}, {"threshold": -1.0}, {"mode": "magic"}):
+        with pytest.raises(ancflex.errors.InputError):
+            ErrorIndicator(red, **kw)
