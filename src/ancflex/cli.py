@@ -164,11 +164,17 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
     meta = {"scenario": str(scenario), "name": sc.name}
     if reduced:
         meta["reduction"] = describe(system)
+    from .scenarios.reduction import make_indicator
+    indicator = make_indicator(sc, system)          # issue 8: error estimate of a reduced run
     try:
         sol = simulate(system, r.t_span, r.h, events=r.events, writer=writer, progress=progress,
-                       throw=False, metadata=meta, **r.options)
+                       throw=False, metadata=meta, observers=[indicator] if indicator else (),
+                       **r.options)
     finally:
         h5.close()
+    if indicator is not None:
+        indicator.write(d / "results.h5")
+        click.echo(indicator.summary())
     st = sol.stats
     M = system.mass()
     kinetic = 0.5 * np.einsum("ij,ij->i", sol.v, (M @ sol.v.T).T)

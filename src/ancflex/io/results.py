@@ -169,10 +169,14 @@ class ResultsWriter:
                 g.create_dataset(name, shape=(0, red.ndof), maxshape=(None, red.ndof),
                                  chunks=(CHUNK_ROWS, max(red.ndof, 1)), dtype="f8", **kw)
             Ts = red.T_s
-            g.create_dataset("T_s_data", data=np.asarray(Ts.data, dtype=float))
-            g.create_dataset("T_s_indices", data=np.asarray(Ts.indices, dtype=np.int64))
-            g.create_dataset("T_s_indptr", data=np.asarray(Ts.indptr, dtype=np.int64))
-            g.attrs["T_s_shape"] = np.asarray(Ts.shape, dtype=np.int64)
+            if Ts is None:                   # a vector basis (issue 8): the dense T itself
+                g.attrs["description"] = "q, v, a of the root are T e, T de, T dde; here e, de, dde"
+                g.create_dataset("T", data=np.asarray(red.T, dtype=float))
+            else:
+                g.create_dataset("T_s_data", data=np.asarray(Ts.data, dtype=float))
+                g.create_dataset("T_s_indices", data=np.asarray(Ts.indices, dtype=np.int64))
+                g.create_dataset("T_s_indptr", data=np.asarray(Ts.indptr, dtype=np.int64))
+                g.attrs["T_s_shape"] = np.asarray(Ts.shape, dtype=np.int64)
         f.flush()
 
     def append(self, t: float, q, v, a, lam, *, constraint_residual: float = np.nan,

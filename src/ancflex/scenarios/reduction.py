@@ -26,6 +26,20 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
                     ``{type = "modal_derivatives"}``, ``{type = "pod", snapshots =
                     "full_run/results.h5", energy = 0.999, n_vectors = 6}``
 ``bodies``          names of the bodies to reduce (default all; the others stay full)
+``basis``           "kronecker" (default: ``T = T_s ⊗ I``) | "vector": the constraint modes of
+                    the boundary plus vector enrichments (``ancflex.reduction.vector``)
+``vector``          (basis = "vector") list of tables ``{type = "pod", snapshots = ["a.h5",
+                    "b/results.h5"], energy = 0.9999, n_vectors = 36, every = 1}``,
+                    ``{type = "tangent_modes", n = 6}``, ``{type = "nonlinear_ritz", scales =
+                    [0.5, 1.0, 2.0], max_vectors = 6}``
+``hyper_reduction`` (basis = "vector") "none" (default: projected full evaluation) | "ecsw"
+``ecsw``            table ``{snapshots = [...], tol = 1e-3, max_elements = n}``: ECSW training
+                    (snapshots default: those of the vector POD)
+``indicator``       true (default) | false: the error indicator on ``ancflex run``
+``indicator_every`` check every N accepted steps (default 10)
+``indicator_threshold``  warn above this relative position error (default 0.05)
+``indicator_length``     length scale of the relative error [m] (default: body size)
+``indicator_mode``  "linear" (default) | "drift"
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
 least one key (``enabled = true`` for all defaults).
@@ -46,6 +60,7 @@ from .schema import Table, at_least, positive
 DEFAULT_MODES = 3
 
 _ENRICH_TYPES = ("load_ritz", "tangent_modes", "modal_derivatives", "pod")
+_VECTOR_TYPES = ("pod", "tangent_modes", "nonlinear_ritz")
 
 
 # --------------------------------------------------------------------------- parsing
@@ -109,6 +124,55 @@ def _enrichment(t: Table) -> dict:
     return e
 
 
+def _paths(t: Table, name: str, required: bool = True):
+    value = t.get(name, Any) if required else t.get(name, Any, None)
+    if value is None:
+        return None
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value or not all(isinstance(x, str) for x in value):
+        raise ScenarioError(t.key(name), "must be a file name or a non-empty list of file names "
+                            f"(HDF5 snapshot sets or results.h5 of full runs), got {value!r}")
+    return value
+
+
+def _fraction(v):
+    return None if 0.0 < v <= 1.0 else f"must lie in (0, 1], got {v}"
+
+
+def _vector_item(t: Table) -> dict:
+    kind = t.get("type", str, choices=_VECTOR_TYPES)
+    e: dict = {"type": kind, "key": t.path}
+    if kind == "pod":
+        e["snapshots"] = _paths(t, "snapshots")
+        e["energy"] = t.get("energy", float, None, check=_fraction)
+        e["n_vectors"] = _optional_count(t, "n_vectors", 1)
+        e["every"] = t.get("every", int, 1, check=at_least(1))
+    elif kind == "tangent_modes":
+        e["n"] = t.get("n", int, check=at_least(1))
+        e["max_vectors"] = _optional_count(t, "max_vectors", 0)
+    else:
+        scales = t.get("scales", Any, [0.5, 1.0, 2.0])
+        if (not isinstance(scales, list) or not scales
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in scales)):
+            raise ScenarioError(t.key("scales"), f"must be a non-empty list of numbers, got {scales!r}")
+        e["scales"] = [float(x) for x in scales]
+        e["max_vectors"] = _optional_count(t, "max_vectors", 0)
+    t.finish()
+    return e
+
+
+def _ecsw(t: Table | None) -> dict:
+    if t is None:
+        return {"snapshots": None, "tol": 1e-3, "max_elements": None, "key": None}
+    out = {"snapshots": _paths(t, "snapshots", required=False),
+           "tol": t.get("tol", float, 1e-3,
+                        check=lambda v: None if 0.0 < v < 1.0 else f"must lie in (0, 1), got {v}"),
+           "max_elements": _optional_count(t, "max_elements", 1), "key": t.path}
+    t.finish()
+    return out
+
+
 @section("reduction")
 def _reduction(t: Table) -> dict:
     if not t.data:
@@ -120,7 +184,31 @@ def _reduction(t: Table) -> dict:
            "max_frequency": t.get("max_frequency", float, None, check=positive),
            "tensors": t.get("tensors", bool, True),
            "enrich": [_enrichment(e) for e in t.array_of_tables("enrich")],
-           "bodies": None, "key": t.path or "reduction"}
+           "bodies": None, "key": t.path or "reduction",
+           "basis": t.get("basis", str, "kronecker", choices=("kronecker", "vector")),
+           "vector": [_vector_item(e) for e in t.array_of_tables("vector")],
+           "hyper_reduction": t.get("hyper_reduction", str, "none", choices=("none", "ecsw")),
+           "ecsw": _ecsw(t.sub("ecsw")),
+           "indicator": t.get("indicator", bool, True),
+           "indicator_every": t.get("indicator_every", int, 10, check=at_least(1)),
+           "indicator_threshold": t.get("indicator_threshold", float, 0.05, check=positive),
+           "indicator_length": t.get("indicator_length", float, None, check=positive),
+           "indicator_mode": t.get("indicator_mode", str, "linear", choices=("linear", "drift"))}
+    key = out["key"]
+    if out["basis"] == "kronecker":
+        for k in ("vector", "hyper_reduction", "ecsw"):
+            if k in t.data:
+                raise ScenarioError(f"{key}.{k}", 'applies to basis = "vector" only; set basis = '
+                                    '"vector" or remove it')
+    elif "tensors" in t.data:
+        raise ScenarioError(f"{key}.tensors", 'precomputed tensors exist for basis = "kronecker" '
+                            'only; for a vector basis use hyper_reduction = "ecsw"')
+    if out["hyper_reduction"] == "ecsw" and out["ecsw"]["snapshots"] is None:
+        pods = [p for e in out["vector"] if e["type"] == "pod" for p in e["snapshots"]]
+        if not pods:
+            raise ScenarioError(f"{key}.ecsw.snapshots", "ECSW needs training snapshots: give "
+                                "them here or through a vector POD")
+        out["ecsw"]["snapshots"] = pods
     bodies = t.get("bodies", Any, None)
     if bodies is not None:
         if isinstance(bodies, str):
@@ -209,6 +297,61 @@ def _enrichment_objects(sc: Scenario, items: list[dict], model) -> list:
     return out
 
 
+def _resolve(sc: Scenario, p: str, key: str) -> Path:
+    path = Path(p)
+    if not path.is_absolute() and sc.path is not None:
+        path = Path(sc.path).parent / path
+    if not path.exists():
+        raise ScenarioError(key, f"snapshot file '{path}' does not exist (an HDF5 snapshot set or "
+                            "the results.h5 of a full run; relative paths are from the scenario file)")
+    return path
+
+
+def _build_vector(sc: Scenario, opts: dict, model, boundary, extra):
+    from ..reduction.vector import NonlinearRitz, VectorPOD, VectorTangentModes, reduce_vector
+    vec = []
+    for e in opts["vector"]:
+        try:
+            if e["type"] == "pod":
+                files = [_resolve(sc, p, e["key"] + ".snapshots") for p in e["snapshots"]]
+                vec.append(VectorPOD(files, energy=e["energy"], n_vectors=e["n_vectors"],
+                                     every=e["every"]))
+            elif e["type"] == "tangent_modes":
+                vec.append(VectorTangentModes(e["n"], max_vectors=e["max_vectors"]))
+            else:
+                vec.append(NonlinearRitz(scales=e["scales"], max_vectors=e["max_vectors"]))
+        except InputError as exc:
+            raise ScenarioError(e["key"], str(exc)) from exc
+    key = opts["key"]
+    try:
+        red = reduce_vector(model, boundary=boundary, modes=opts["modes"], vector=vec,
+                            max_frequency=opts["max_frequency"], extra_boundary=extra,
+                            bodies=opts["bodies"])
+    except InputError as exc:
+        raise ScenarioError(key, str(exc)) from exc
+    except AncflexError as exc:
+        raise ScenarioError(key + ".boundary", str(exc)) from exc
+    if opts["hyper_reduction"] == "ecsw":
+        ek = (opts["ecsw"]["key"] or key + ".ecsw") + ".snapshots"
+        files = [_resolve(sc, p, ek) for p in opts["ecsw"]["snapshots"]]
+        try:
+            red.hyper_reduce(files, tol=opts["ecsw"]["tol"], max_elements=opts["ecsw"]["max_elements"])
+        except InputError as exc:
+            raise ScenarioError(ek, str(exc)) from exc
+    return red
+
+
+def make_indicator(sc: Scenario, system):
+    """The error indicator the ``[reduction]`` table asks for (``None``: none, or full model)."""
+    opts = reduction_options(sc)
+    if not opts or not opts.get("indicator", False) or not is_reduced(system):
+        return None
+    from ..reduction.indicator import ErrorIndicator
+    return ErrorIndicator(system, every=opts["indicator_every"],
+                          threshold=opts["indicator_threshold"], length=opts["indicator_length"],
+                          mode=opts["indicator_mode"])
+
+
 def build_system(sc: Scenario, model):
     """The system the solvers get: ``model`` itself without an (enabled) ``[reduction]``
     table, else its reduced model (with precomputed tensors unless ``tensors = false``).
@@ -234,6 +377,18 @@ def build_system(sc: Scenario, model):
                 if b not in names:
                     raise ScenarioError(f"{key}.{what}.{b}", f"'{b}' is not a reduced body; "
                                         f"reduced: {', '.join(names)}")
+    if opts["basis"] == "vector":
+        if isinstance(opts["boundary"], dict) or isinstance(opts["extra_boundary"], dict) or len(names) != 1:
+            raise ScenarioError(key + ".basis", 'basis = "vector" reduces one body; give "bodies" '
+                                "with one name and boundary as a list")
+        body = model.bodies[names[0]]
+        if opts["enrich"]:
+            raise ScenarioError(key + ".enrich", 'scalar enrichments are not combined with basis = '
+                                '"vector"; use [[reduction.vector]] items')
+        b = _per_body(opts["boundary"], names[0], body, key + ".boundary")
+        x = _per_body(opts["extra_boundary"], names[0], body, key + ".extra_boundary")
+        opts = dict(opts, bodies=names if opts["bodies"] is not None else None)
+        return _build_vector(sc, opts, model, b, x)
     enrich = _enrichment_objects(sc, opts["enrich"], model)
     per = {}
     for n in names:
@@ -271,6 +426,10 @@ def describe(system) -> str:
     """``"33 coordinates (reduced from 108: ...)"`` or ``"108 coordinates"``."""
     if not is_reduced(system):
         return f"{system.ndof} coordinates"
+    if getattr(system, "basis_kind", "") == "vector":
+        s = system.summary().replace("vector reduced model: ", "")
+        nl = getattr(system.nonlinear, "summary", None)
+        return f"{s}; {nl()}" if nl else s
     parts = []
     for c in system.components:
         if c.reduced:
