@@ -181,3 +181,25 @@ def test_ecsw_training_errors():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ECSWForce.all_elements(red)
+
+
+def test_point_ecsw_all_points_equals_projection_and_conserves_energy():
+    from ancflex.reduction.ecsw import PointECSWForce
+    model, _ = _plate(3)
+    train = simulate(model, (0.0, 0.08), 1e-3, rho_inf=0.9, progress=False).q
+    red = reduce_vector(model, boundary=SEED, modes=2, vector=[VectorPOD([train], n_vectors=16)])
+    pe = PointECSWForce.all_points(red)
+    assert pe.n_sampled == 9 * 49
+    rng = np.random.default_rng(5)
+    for _ in range(2):
+        e = red.e_ref + 0.05 * rng.standard_normal(red.ndof)
+        F0, K0 = red.nonlinear.force_and_tangent(e, red.expand(e))
+        F1, K1 = pe.force_and_tangent(e)
+        assert np.abs(F1 - F0).max() <= 1e-12 * np.abs(F0).max()
+        assert np.abs(K1 - K0).max() <= 1e-12 * np.abs(K0).max()
+        assert abs(pe.energy(e) - red.nonlinear.energy(e)) <= 1e-12 * abs(red.nonlinear.energy(e))
+    ec = red.hyper_reduce([train], tol=1e-2, level="point")
+    assert 0 < ec.n_sampled < 9 * 49
+    sol = simulate(red, (0.0, 0.1), 2.5e-4, rho_inf=1.0, progress=False)
+    kin = 0.5 * np.einsum("ni,ij,nj->n", sol.v, red.mass(), sol.v)
+    assert np.abs(sol.energy - sol.energy[0]).max() < 1e-4 * kin.max()

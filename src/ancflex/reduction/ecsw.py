@@ -60,22 +60,25 @@ class _GroupSample:
         dofs = (conn[:, :, None] * d + np.arange(d)).reshape(len(self.idx), -1)
         self.Te = np.ascontiguousarray(red.T[dofs])  # (ns, nsh*d, n)
         self.wTeT = np.ascontiguousarray(self.w[:, None, None] * self.Te.transpose(0, 2, 1))
+        n = self.Te.shape[2]
+        self._wT_flat = np.ascontiguousarray(self.wTeT.transpose(1, 0, 2).reshape(n, -1))
+        self._Te_flat = np.ascontiguousarray(self.Te.reshape(-1, n))
         self.dim = d
 
     def coords(self, e: np.ndarray) -> np.ndarray:
-        return (self.Te @ e).reshape(len(self.idx), self.nsh, self.dim)
+        return (self._Te_flat @ e).reshape(len(self.idx), self.nsh, self.dim)
 
     def force(self, e):
-        Qe = self.family.nonlinear_force(self.coords(e)).reshape(len(self.idx), -1)
-        return np.einsum("enk,ek->n", self.wTeT, Qe)
+        Qe = self.family.nonlinear_force(self.coords(e))
+        return self._wT_flat @ Qe.ravel()
 
     def force_and_tangent(self, e):
         Qe, Ke = self.family.nonlinear_force_and_tangent_blocks(self.coords(e))
         ns, m = len(self.idx), self.nsh * self.dim
-        Qe = Qe.reshape(ns, m)
         Ke = Ke.transpose(0, 1, 3, 2, 4).reshape(ns, m, m)
-        F = np.einsum("enk,ek->n", self.wTeT, Qe)
-        K = np.einsum("enk,ekm->nm", self.wTeT @ Ke, self.Te)
+        F = self._wT_flat @ Qe.ravel()
+        KT = Ke @ self.Te                                   # (ns, m, n)
+        K = self._wT_flat @ KT.reshape(ns * m, -1)
         return F, K
 
     def energy(self, e) -> float:
@@ -179,10 +182,13 @@ def greedy_nnls(C: np.ndarray, b: np.ndarray, tol: float, max_elements: int | No
     while float(np.linalg.norm(r)) > tol * bn and len(active) < cap:
         g = (C.T @ r) / cn
         g[active] = -np.inf
-        j = int(np.argmax(g))
-        if not g[j] > 0:
+        # several candidates per pass once the sample is large (cost ~ passes x nnls)
+        batch = min(max(1, len(active) // 8), cap - len(active))
+        top = np.argsort(g)[::-1][:batch]
+        top = [int(j) for j in top if g[j] > 0]
+        if not top:
             break
-        active.append(j)
+        active.extend(top)
         z, _ = nnls(C[:, active], b, maxiter=50 * len(active) + 100)
         keep = z > 0
         active = [a for a, k in zip(active, keep) if k]
@@ -193,14 +199,17 @@ def greedy_nnls(C: np.ndarray, b: np.ndarray, tol: float, max_elements: int | No
 
 
 def train_ecsw(red, snapshots, *, tol: float = 1e-3, max_elements: int | None = None,
-               every: int = 1) -> ECSWForce:
+               every: int = 1, level: str = "element"):
     """ECSW weights for ``red`` from training snapshots.
 
     ``snapshots``: full states (n, full ndof) or reduced states (n, red.ndof), a list of such
     arrays, or HDF5 snapshot sets (dataset ``q``, full states); full states are projected on
     the basis (``red.project``). ``tol`` is the relative training residual at which the greedy
-    NNLS stops; ``max_elements`` caps the sample size.
+    NNLS stops; ``max_elements`` caps the sample size. ``level="point"`` samples membrane Gauss
+    points instead of elements (plates only, :class:`PointECSWForce`).
     """
+    if level not in ("element", "point"):
+        raise InputError(f"ECSW: level must be 'element' or 'point', got {level!r}")
     from .vector import load_snapshot_sets
     if not 0.0 < float(tol) < 1.0:
         raise InputError(f"ECSW: tol must lie in (0, 1), got {tol!r}")
@@ -216,6 +225,11 @@ def train_ecsw(red, snapshots, *, tol: float = 1e-3, max_elements: int | None = 
             else:
                 sets.extend(red.project(Q) for Q in load_snapshot_sets([s], red.model.ndof))
     E = np.concatenate([np.atleast_2d(s)[::int(every)] for s in sets], axis=0)
+    if level == "point":
+        ec = train_point_ecsw(red, E, tol=tol, max_points=max_elements,
+                              info={"method": "greedy NNLS, Gauss points", "n_snapshots": int(E.shape[0])})
+        ec.info["train_time"] = time.perf_counter() - t0
+        return ec
     C = _element_contributions(red, E)               # (ns, n, nel)
     b = C.sum(axis=2)                                 # exact projected force per snapshot
     scale = np.linalg.norm(b, axis=1)
@@ -230,3 +244,157 @@ def train_ecsw(red, snapshots, *, tol: float = 1e-3, max_elements: int | None = 
     info = {"method": "greedy NNLS", "tol": float(tol), "residual": res,
             "n_snapshots": int(E.shape[0]), "train_time": time.perf_counter() - t0}
     return ECSWForce(red, weights, info)
+
+
+# ------------------------------------------------------------------------------ Gauss-point ECSW
+class _PlatePoints:
+    """Every membrane Gauss point of the plate groups, in reduced coordinates.
+
+    At a point ``p`` of element ``e`` the gradients are linear in ``e``: ``r_x = A_x,p e``,
+    ``r_y = A_y,p e`` with ``A_p = sum_a N_a,alpha(p) T_e[a]`` (3 x n). The membrane strains
+    ``E = [(r_x.r_x - G0_xx)/2, (r_y.r_y - G0_yy)/2, r_x.r_y - G0_xy]``, forces ``n = C E`` and
+    energy ``W_p E.n / 2`` are those of :class:`~ancflex.elements.plate.Plate` (same tables).
+    """
+
+    def __init__(self, red):
+        from ..elements.plate import Plate
+        d = red.dim
+        A, G0, W, C = [], [], [], None
+        for g in red.model.groups:
+            fam = g.family
+            if type(fam) is not Plate:
+                raise InputError(f"Gauss-point ECSW is implemented for plate groups only; this model "
+                                 f"has a {type(fam).__name__} group: use level='element'")
+            if C is not None and not np.allclose(C, fam.C):
+                raise InputError("Gauss-point ECSW needs one plate material/thickness; use level='element'")
+            C = fam.C
+            dofs = (g.scalar_conn[:, :, None] * d + np.arange(d)).reshape(fam.nel, -1)
+            Te = red.T[dofs].reshape(fam.nel, 16, d, -1)              # (nel, 16, 3, n)
+            for gi, idx in fam._groups():
+                tab = fam._tables[gi]
+                ng = tab.W.size
+                D = tab.Dn2.reshape(2, ng, 16)
+                ids = np.arange(fam.nel)[idx]
+                A.append(np.einsum("kga,eain->egkin", D, Te[ids]).reshape(-1, 2, d, Te.shape[-1]))
+                G0.append(fam._G0[ids].reshape(-1, 2, 2))
+                W.append(np.tile(tab.W, ids.size))
+        self.A = np.ascontiguousarray(np.concatenate(A))                 # (P, 2, 3, n)
+        G0 = np.concatenate(G0)
+        self.E0 = np.stack([0.5 * G0[:, 0, 0], 0.5 * G0[:, 1, 1], G0[:, 0, 1]], axis=1)
+        self.W = np.concatenate(W)
+        self.C = C
+        self.Lc = np.linalg.cholesky(C)
+
+    def take(self, idx):
+        out = object.__new__(_PlatePoints)
+        out.A = np.ascontiguousarray(self.A[idx])
+        out.E0, out.W, out.C, out.Lc = self.E0[idx], self.W[idx], self.C, self.Lc
+        return out
+
+    def _strain(self, e):
+        R = self.A @ e                                                 # (P, 2, 3)
+        rx, ry = R[:, 0], R[:, 1]
+        E = np.stack([0.5 * np.einsum("pi,pi->p", rx, rx), 0.5 * np.einsum("pi,pi->p", ry, ry),
+                      np.einsum("pi,pi->p", rx, ry)], axis=1) - self.E0
+        return rx, ry, E
+
+    def _jac(self, rx, ry):
+        Ax, Ay = self.A[:, 0], self.A[:, 1]                            # (P, 3, n)
+        jx = np.einsum("pin,pi->pn", Ax, rx)
+        jy = np.einsum("pin,pi->pn", Ay, ry)
+        jxy = np.einsum("pin,pi->pn", Ax, ry) + np.einsum("pin,pi->pn", Ay, rx)
+        return np.stack([jx, jy, jxy], axis=1)                          # (P, 3, n)
+
+    def contributions(self, e):
+        """Per-point reduced forces ``W_p J_p^T n_p``, shape (P, n)."""
+        rx, ry, E = self._strain(e)
+        nn = E @ self.C.T
+        return np.einsum("ps,psn->pn", self.W[:, None] * nn, self._jac(rx, ry))
+
+    def force(self, e, w):
+        rx, ry, E = self._strain(e)
+        nn = (E @ self.C.T) * (w * self.W)[:, None]
+        return np.einsum("ps,psn->n", nn, self._jac(rx, ry))
+
+    def force_and_tangent(self, e, w):
+        rx, ry, E = self._strain(e)
+        ww = w * self.W
+        nn = E @ self.C.T
+        J = self._jac(rx, ry)
+        F = np.einsum("ps,psn->n", nn * ww[:, None], J)
+        JL = np.matmul(self.Lc.T, J) * np.sqrt(ww)[:, None, None]     # L^T J
+        n = J.shape[2]
+        JL = JL.reshape(-1, n)
+        K = JL.T @ JL
+        s = nn * ww[:, None]
+        Ax, Ay = self.A[:, 0], self.A[:, 1]
+        B = np.stack([s[:, 0, None, None] * Ax + s[:, 2, None, None] * Ay,
+                      s[:, 2, None, None] * Ax + s[:, 1, None, None] * Ay], axis=1)
+        K += self.A.reshape(-1, n).T @ B.reshape(-1, n)
+        return F, K
+
+    def energy(self, e, w):
+        _, _, E = self._strain(e)
+        return float(0.5 * np.sum(w * self.W * np.einsum("ps,ps->p", E @ self.C.T, E)))
+
+
+class PointECSWForce:
+    """ECSW on membrane Gauss points (plates): the sample is a set of quadrature points with
+    weights ``w_p`` multiplying their Gauss weights; all points at weight 1 is the exact
+    projection. Everything is in reduced coordinates (``A_p``: 3 x n per gradient), so the
+    cost is ``~ 18 n^2`` flops per sampled point for force and tangent, independent of the mesh.
+    """
+
+    needs_full_state = False
+
+    def __init__(self, reduced, points: _PlatePoints, weights: np.ndarray, info: dict | None = None):
+        weights = np.asarray(weights, dtype=float)
+        if weights.shape != (points.W.size,) or np.any(weights < 0):
+            raise InputError("point ECSW weights must be non-negative, one per Gauss point")
+        self.reduced = reduced
+        self.n_points = points.W.size
+        idx = np.flatnonzero(weights > 0)
+        self.points = points.take(idx)
+        self.w = weights[idx]
+        self.info = dict(info or {})
+        self.n_evaluations = 0
+
+    @classmethod
+    def all_points(cls, reduced) -> PointECSWForce:
+        pts = _PlatePoints(reduced)
+        return cls(reduced, pts, np.ones(pts.W.size), {"method": "all points"})
+
+    @property
+    def n_sampled(self) -> int:
+        return int(self.w.size)
+
+    def force(self, e, q=None):
+        self.n_evaluations += 1
+        return self.points.force(e, self.w)
+
+    def force_and_tangent(self, e, q=None):
+        self.n_evaluations += 1
+        F, K = self.points.force_and_tangent(e, self.w)
+        return F, 0.5 * (K + K.T)
+
+    def energy(self, e) -> float:
+        return self.points.energy(e, self.w)
+
+    def summary(self) -> str:
+        s = f"ECSW: {self.n_sampled} of {self.n_points} Gauss points"
+        if "residual" in self.info:
+            s += f" (training residual {self.info['residual']:.2e}, tol {self.info['tol']:g})"
+        return s
+
+
+def train_point_ecsw(red, E: np.ndarray, *, tol: float = 1e-3, max_points: int | None = None,
+                     info: dict | None = None) -> PointECSWForce:
+    """Gauss-point ECSW from reduced training states ``E`` (n_snap, n)."""
+    pts = _PlatePoints(red)
+    blocks = np.stack([pts.contributions(e).T for e in E])          # (ns, n, P)
+    b = blocks.sum(axis=2)
+    scale = np.linalg.norm(b, axis=1)
+    scale[scale == 0] = 1.0
+    C = (blocks / scale[:, None, None]).reshape(-1, blocks.shape[2])
+    w, res = greedy_nnls(C, (b / scale[:, None]).ravel(), float(tol), max_points)
+    return PointECSWForce(red, pts, w, dict(info or {}, residual=res, tol=float(tol)))
