@@ -106,15 +106,65 @@ def reduced_run(cfg, spec, sets, T, h=H, force="ecsw", tol=1e-3, indicator=None)
         info = "tensors"
     elif force == "ecsw":
         ec = red.hyper_reduce(sets, tol=tol)
-        info = f"ECSW {ec.n_sampled}/{ec.n_elements}"
+        info = f"ECSW {ec.n_sampled}/{ec.n_elements} elements"
+    elif force == "point":
+        ec = red.hyper_reduce([x[::4] for x in sets], tol=tol, level="point")
+        info = f"ECSW {ec.n_sampled}/{ec.n_points} points"
     setup = time.perf_counter() - t0
     obs = [indicator(red)] if indicator is not None else ()
     sol = simulate(red, (0.0, T), h, rho_inf=RHO, progress=False, throw=False, observers=obs)
     Tr = red.T[idx]
     Tr = Tr.toarray() if hasattr(Tr, "toarray") else Tr
     P = (sol.q @ Tr.T).reshape(-1, 4, 3)
-    return dict(t=sol.t, P=P, wall=sol.stats["wall_time"], setup=setup, ndof=red.ndof,
+    return dict(t=sol.t, P=P, e=sol.q, wall=sol.stats["wall_time"], setup=setup, ndof=red.ndof,
                 success=sol.success, info=info, observer=obs[0] if obs else None, red=red)
+
+
+def full_states(r):
+    """``(t, Q)`` of a cached full run: the snapshot set (every 2 ms)."""
+    import h5py
+    with h5py.File(r["path"], "r") as f:
+        return f["t"][()], f["q"][()]
+
+
+def indicator_part(n, T, sets, test, spec, tol, every=8) -> dict:
+    """The indicator beside the true error (max nodal position error / L) at the stored times
+    of the full test run (every 2 ms; the indicator checks every ``every`` = 8 steps = 2 ms)."""
+    from ancflex.reduction.indicator import ErrorIndicator
+    tq, Qf = full_states(test)
+    r = reduced_run(S.Config(n), spec, sets, T, force="point", tol=tol,
+                    indicator=lambda red: ErrorIndicator(red, every=every, length=L))
+    ob, red = r["observer"], r["red"]
+    t_ind, est = np.asarray(ob.t), np.asarray(ob.estimate) / L
+    true = np.full(t_ind.size, np.nan)
+    for i, tc in enumerate(t_ind):
+        j, k = int(np.argmin(np.abs(tq - tc))), int(np.argmin(np.abs(r["t"] - tc)))
+        if abs(tq[j] - tc) < 1e-9:
+            d = (Qf[j] - red.expand(r["e"][k]))[ob.pos_dofs].reshape(-1, 3)
+            true[i] = np.max(np.linalg.norm(d, axis=1)) / L
+    return dict(t=t_ind, estimate=est, true=true, corners=errors(test, r), info=r["info"],
+                wall=r["wall"])
+
+
+def local_part(n, T, sets, val, test, K, n_vectors=27, modes=3, tol=None) -> dict:
+    """Local bases switched by state: validation and test errors, switches."""
+    from ancflex.reduction.local import LocalBases, simulate_local
+    out = {}
+    for name, cfg, ref in (("valid", valid_config(n), val), ("test", S.Config(n), test)):
+        model, body = S.build(cfg)
+        idx = S.corner_dofs(model, body)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            lb = LocalBases(model, [s[::2] for s in sets], K, boundary=SEED, modes=modes,
+                            n_vectors=n_vectors, ecsw_tol=tol)
+        ls = simulate_local(lb, (0.0, T), H, rho_inf=RHO, check_every=8)
+        r = dict(t=ls.t, P=ls.q[:, idx].reshape(-1, 4, 3), success=ls.success)
+        out[name] = errors(ref, r)
+        out[name + "_switches"] = [(round(w.t, 4), w.from_basis, w.to_basis, round(w.position_residual, 4),
+                                    round(w.kinetic_energy_lost, 6)) for w in ls.switches]
+        out["ndof"] = max(b.ndof for b in lb.bases)
+        out[name + "_wall"] = ls.wall
+    return out
 
 
 def errors(ref, r, Ts=(0.25, 0.5)):
@@ -142,6 +192,7 @@ def main(argv=None):
     ap.add_argument("--out", default="out/vector")
     ap.add_argument("--T", type=float, default=0.5)
     ap.add_argument("--dofs", default="", help="comma list: error vs DOF sweep of vector POD")
+    ap.add_argument("--parts", default="candidates,indicator,local")
     a = ap.parse_args(argv)
     out = Path(a.out)
     n, T = a.mesh, a.T
@@ -153,8 +204,9 @@ def main(argv=None):
     test = full_run(S.Config(n), T, H, out)
     print(f"[{time.perf_counter() - t0:.0f} s] training {len(tr)} runs, validation, test: full "
           f"{test['ndof']} DOF, test wall {test['wall']:.1f} s", flush=True)
+    parts = a.parts.split(",")
     rows = []
-    for label, spec in BASELINES + CANDIDATES:
+    for label, spec in (BASELINES + CANDIDATES) if "candidates" in parts else ():
         rv = reduced_run(valid_config(n), spec, sets, T)
         rt = reduced_run(S.Config(n), spec, sets, T)
         row = dict(label=label, ndof=rt["ndof"], valid=errors(val, rv), test=errors(test, rt),
@@ -164,11 +216,39 @@ def main(argv=None):
               f"{row['test'][1]:.4f}  wall {row['wall']:.2f} s  {row['info']}", flush=True)
     res["rows"] = rows
     cands = [r for r in rows if r["label"].startswith("vector") and r["ndof"] <= 60]
-    best = min(cands, key=lambda r: r["valid"][1])
-    res["chosen"] = best["label"]
-    print(f"chosen on validation: {best['label']}: test error {best['test'][0]:.4f} / "
-          f"{best['test'][1]:.4f} (0-0.25 / 0-0.5 s); goal 0.02 over 0-0.5 s: "
-          f"{'MET' if best['test'][1] <= 0.02 else 'MISSED'}")
+    if cands:
+        best = min(cands, key=lambda r: r["valid"][1])
+        res["chosen"] = best["label"]
+        print(f"chosen on validation: {best['label']}: test error {best['test'][0]:.4f} / "
+              f"{best['test'][1]:.4f} (0-0.25 / 0-0.5 s); goal 0.02 over 0-0.5 s: "
+              f"{'MET' if best['test'][1] <= 0.02 else 'MISSED'}")
+    chosen = dict(CANDIDATES)[res.get("chosen", "vector: 3 modes + POD 27")]
+    if "indicator" in parts:
+        for tol in (1e-2, 1e-3):
+            ind = indicator_part(n, T, sets, test, chosen, tol)
+            ok = np.isfinite(ind["true"]) & (ind["true"] > 1e-3)
+            ratio = ind["estimate"][ok] / ind["true"][ok]
+            late = ind["true"] > 0.05
+            first = float(ind["t"][late][0]) if late.any() else None
+            warn = float(ind["t"][ind["estimate"] > 0.05][0]) if (ind["estimate"] > 0.05).any() else None
+            ind.update(ratio_min=float(ratio.min()), ratio_max=float(ratio.max()),
+                       true_passes_5pct=first, estimate_passes_5pct=warn)
+            res[f"indicator_tol{tol:g}"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                            for k, v in ind.items()}
+            print(f"indicator ({chosen}, point ECSW tol {tol:g}, {ind['info']}): corners "
+                  f"{ind['corners'][0]:.4f} / {ind['corners'][1]:.4f}, wall {ind['wall']:.1f} s; "
+                  f"estimate / true in [{ratio.min():.2f}, {ratio.max():.2f}] where true > 0.1 %; "
+                  f"true passes 5 % at t = {first}, the estimate at t = {warn}", flush=True)
+            for tt in (0.05, 0.1, 0.2, 0.25, 0.3, 0.4, 0.5):
+                j = int(np.argmin(np.abs(ind["t"] - tt)))
+                print(f"   t = {ind['t'][j]:.3f}: true {ind['true'][j]:.4f}  estimate {ind['estimate'][j]:.4f}")
+    if "local" in parts:
+        for K in (2, 3, 4):
+            lo = local_part(n, T, sets, val, test, K)
+            res[f"local_K{K}"] = lo
+            print(f"local bases K = {K} ({lo['ndof']} DOF each): valid {lo['valid'][1]:.4f}, test "
+                  f"{lo['test'][0]:.4f} / {lo['test'][1]:.4f}, {len(lo['test_switches'])} switches "
+                  f"{lo['test_switches'][:6]}", flush=True)
     if a.dofs:
         sweep = []
         for k in [int(x) for x in a.dofs.split(",")]:

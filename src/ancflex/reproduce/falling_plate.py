@@ -74,6 +74,13 @@ class FallingPlate:
     tensors : bool
         Evaluate the reduced Green-Lagrange force from precomputed exact reduced tensors
         (default; same result to round-off, faster), or in full coordinates and project.
+    vector : bool
+        Also run a 60-DOF vector basis (issue 8: boundary constraint modes, 3 Kronecker modes,
+        27 vector POD vectors) with Gauss-point ECSW, both trained only on two OTHER full runs
+        (E x 0.8, tilted 15 deg; h = 1e-3 over 0-``t_end``).
+    indicator_every : int
+        The error indicator (docs/reduction.md 6.3) checks every this many steps of the reduced
+        runs; its estimate is plotted beside the true reduction error (0: off).
     """
 
     size: float = 0.3
@@ -93,6 +100,8 @@ class FallingPlate:
     fine_mesh: int = 4
     context: bool = True
     tensors: bool = True
+    vector: bool = True
+    indicator_every: int = 8
 
     @classmethod
     def from_scenario(cls, path=None, **overrides) -> FallingPlate:
@@ -121,10 +130,13 @@ class FallingPlate:
         kw.update(overrides)
         return cls(**kw)
 
-    def model(self, mesh: int | None = None, quadrature: int | None = None):
+    def model(self, mesh: int | None = None, quadrature: int | None = None, E: float | None = None,
+              tilt_deg: float = 0.0):
         m = Model(3)
-        body = m.add_mesh(rectangular_plate(self.size, self.size, mesh or self.mesh, mesh or self.mesh),
-                          material=Material(E=self.E, rho=self.rho, nu=self.nu), name="plate",
+        th = np.radians(tilt_deg)
+        n = mesh or self.mesh
+        body = m.add_mesh(rectangular_plate(self.size, self.size, n, n, e1=(np.cos(th), 0.0, np.sin(th))),
+                          material=Material(E=E or self.E, rho=self.rho, nu=self.nu), name="plate",
                           thickness=self.thickness, quadrature=quadrature or self.quadrature)
         m.fix(body.node_set("corner_00"), ("r",), name="pin")
         m.set_gravity([0.0, 0.0, -self.g])
@@ -147,12 +159,12 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
     def save():
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
 
-    def go(name, system, q0=None):
+    def go(name, system, q0=None, observers=()):
         if q0 is not None:
             system.set_initial_coordinates(q0)
         t0 = time.perf_counter()
         sol = simulate(system, (0.0, cfg.t_end), cfg.h, rho_inf=cfg.rho_inf, writer=out / f"{name}.h5",
-                       progress=progress, metadata={"run": name})
+                       progress=progress, metadata={"run": name}, observers=observers)
         wall = time.perf_counter() - t0
         summary["runs"][name] = {"ndof": int(system.ndof), "wall_time_s": wall,
                                  "newton_iterations": int(sol.stats["n_newton"]),
@@ -169,12 +181,39 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
     red = reduce(full, boundary=["corner_00", "corner_11"], modes=cfg.modes)
     if cfg.tensors:
         red.precompute_tensors()
-    s_red = go("reduced", red)
+    from ..reduction.indicator import ErrorIndicator
+    ind = [ErrorIndicator(red, every=cfg.indicator_every, length=cfg.size)] if cfg.indicator_every else []
+    s_red = go("reduced", red, observers=ind)
     t = s_full.t
     C_full = _corners(full, body, s_full.q)
     C_red = _corners(full, body, red.expand(s_red.q))
     free = list(body.node_set("corners")).index(int(body.node_set("corner_11")[0]))
     diffs = {"reduction (seed basis)": np.linalg.norm(C_red - C_full, axis=2).max(axis=1) / cfg.size}
+    estimates = {}
+    if ind:
+        estimates[f"indicator estimate, seed basis ({red.ndof} DOF)"] = ind[0]
+    if cfg.vector:
+        from ..reduction.vector import VectorPOD, reduce_vector
+        sets = []
+        for E, tilt in ((0.8 * cfg.E, 0.0), (cfg.E, 15.0)):
+            mt, _ = cfg.model(E=E, tilt_deg=tilt)
+            sets.append(simulate(mt, (0.0, cfg.t_end), max(cfg.h, 1e-3), rho_inf=0.9, progress=False).q)
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            vred = reduce_vector(full, boundary=["corner_00", "corner_11"], modes=3,
+                                 vector=[VectorPOD(sets, n_vectors=27)])
+        ec = vred.hyper_reduce([x[::4] for x in sets], tol=1e-2, level="point")
+        vind = [ErrorIndicator(vred, every=cfg.indicator_every, length=cfg.size)] if cfg.indicator_every else []
+        s_vec = go("vector", vred, observers=vind)
+        summary["runs"]["vector"]["basis"] = vred.summary() + "; " + ec.summary()
+        C_vec = _corners(full, body, vred.expand(s_vec.q))
+        diffs[f"reduction (vector basis {vred.ndof} DOF + ECSW, trained on other runs)"] = (
+            np.linalg.norm(C_vec - C_full, axis=2).max(axis=1) / cfg.size)
+        if vind:
+            estimates[f"indicator estimate, vector basis ({vred.ndof} DOF)"] = vind[0]
+    summary["indicator"] = {k: {"t": ob.t, "relative_estimate": (np.asarray(ob.estimate) / cfg.size).tolist()}
+                            for k, ob in estimates.items()}
 
     if cfg.context:
         m2, b2 = cfg.model()
@@ -207,8 +246,11 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
         times, title="falling plate (seed Fig. 2): pinned at the near corner, released horizontally"))
     figs["corner_trajectories"] = str(_trajectories(out / "corner_trajectories.png", t, C_full[:, free],
                                                     C_red[:, free], red.ndof, full.ndof))
+    series = [(k, np.maximum(v, 1e-16)) for k, v in diffs.items()]
+    series += [(k, np.maximum(np.interp(t, ob.t, np.asarray(ob.estimate) / cfg.size), 1e-16))
+               for k, ob in estimates.items()]
     figs["differences"] = str(plots.time_series(
-        out / "differences.png", t, [(k, np.maximum(v, 1e-16)) for k, v in diffs.items()],
+        out / "differences.png", t, series,
         ylabel="max corner distance / plate size", logy=True,
         title="what differs: the reduction vs the problem's own sensitivities"))
     step = max(1, int(round(0.02 / cfg.h)))
