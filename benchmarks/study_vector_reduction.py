@@ -167,6 +167,33 @@ def local_part(n, T, sets, val, test, K, n_vectors=27, modes=3, tol=None) -> dic
     return out
 
 
+def regime_part(n=2, T=0.5, h=5e-4, Es=(1e8, 1e7, 1e6, 1e5)) -> list:
+    """Strain regime map: full vs seed 33 DOF vs a 60-DOF vector basis (trained on E x 0.8 and
+    tilted 15 deg at the same E), max diagonal stretch of the full run, 2x2 mesh."""
+    out = []
+    for E in Es:
+        cfg = S.Config(n, E=E)
+        model, body = S.build(cfg)
+        idx = S.corner_dofs(model, body)
+        sol = simulate(model, (0.0, T), h, rho_inf=RHO, progress=False)
+        ref = dict(t=sol.t, P=sol.q[:, idx].reshape(-1, 4, 3), success=True)
+        diag = np.linalg.norm(ref["P"][:, 2] - ref["P"][:, 0], axis=1) / (np.sqrt(2) * L) - 1.0
+        sets = []
+        for c in (S.Config(n, E=0.8 * E), S.Config(n, E=E, tilt_deg=15.0)):
+            mt, _ = S.build(c)
+            sets.append(simulate(mt, (0.0, T), h, rho_inf=RHO, progress=False).q[::4])
+        row = dict(E=E, stretch=float(np.max(np.abs(diag))))
+        for label, spec, force in (("seed 33", dict(kind="kron", modes=3), None),
+                                   ("vector 60", dict(kind="vector", modes=3, pod=27), "point")):
+            r = reduced_run(cfg, spec, sets, T, h=h, force=force or "none", tol=1e-3)
+            row[label] = errors(ref, r)
+        out.append(row)
+        print(f"E = {E:8.0e}: max diagonal stretch {row['stretch']:.2%}; seed 33 DOF "
+              f"{row['seed 33'][0]:.3f} / {row['seed 33'][1]:.3f}; vector 60 DOF + ECSW "
+              f"{row['vector 60'][0]:.3f} / {row['vector 60'][1]:.3f}", flush=True)
+    return out
+
+
 def errors(ref, r, Ts=(0.25, 0.5)):
     e = S.corner_errors(ref, r, Ts)["corners"]
     return [e[str(T)] for T in Ts]
@@ -198,13 +225,18 @@ def main(argv=None):
     n, T = a.mesh, a.T
     res: dict = {"mesh": n, "T": T}
     t0 = time.perf_counter()
+    parts = a.parts.split(",")
+    if parts == ["regime"]:
+        res["regime"] = regime_part()
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "regime.json").write_text(json.dumps(res, indent=1, default=str))
+        return
     tr = {k: full_run(c, T, H_TRAIN, out) for k, c in train_configs(n).items()}
     sets = load_snapshot_sets([r["path"] for r in tr.values()])
     val = full_run(valid_config(n), T, H, out)
     test = full_run(S.Config(n), T, H, out)
     print(f"[{time.perf_counter() - t0:.0f} s] training {len(tr)} runs, validation, test: full "
           f"{test['ndof']} DOF, test wall {test['wall']:.1f} s", flush=True)
-    parts = a.parts.split(",")
     rows = []
     for label, spec in (BASELINES + CANDIDATES) if "candidates" in parts else ():
         rv = reduced_run(valid_config(n), spec, sets, T)
@@ -242,6 +274,8 @@ def main(argv=None):
             for tt in (0.05, 0.1, 0.2, 0.25, 0.3, 0.4, 0.5):
                 j = int(np.argmin(np.abs(ind["t"] - tt)))
                 print(f"   t = {ind['t'][j]:.3f}: true {ind['true'][j]:.4f}  estimate {ind['estimate'][j]:.4f}")
+    if "regime" in parts:
+        res["regime"] = regime_part()
     if "local" in parts:
         for K in (2, 3, 4):
             lo = local_part(n, T, sets, val, test, K)

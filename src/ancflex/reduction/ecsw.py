@@ -284,26 +284,44 @@ class _PlatePoints:
         self.W = np.concatenate(W)
         self.C = C
         self.Lc = np.linalg.cholesky(C)
+        self._prepare()
 
     def take(self, idx):
         out = object.__new__(_PlatePoints)
         out.A = np.ascontiguousarray(self.A[idx])
         out.E0, out.W, out.C, out.Lc = self.E0[idx], self.W[idx], self.C, self.Lc
+        out._prepare()
         return out
 
+    def _prepare(self):
+        P, _, d, n = self.A.shape
+        self.A2 = self.A.reshape(P * 2 * d, n)                        # rows (p, a, i)
+        self.A6 = self.A.reshape(P, 2 * d, n)
+        self.d = d
+
     def _strain(self, e):
-        R = self.A @ e                                                 # (P, 2, 3)
+        if not hasattr(self, "A2"):
+            self._prepare()
+        R = (self.A2 @ e).reshape(-1, 2, self.d)                      # (P, 2, 3): r_x, r_y
         rx, ry = R[:, 0], R[:, 1]
-        E = np.stack([0.5 * np.einsum("pi,pi->p", rx, rx), 0.5 * np.einsum("pi,pi->p", ry, ry),
-                      np.einsum("pi,pi->p", rx, ry)], axis=1) - self.E0
-        return rx, ry, E
+        E = np.empty_like(self.E0)
+        E[:, 0] = 0.5 * np.einsum("pi,pi->p", rx, rx)
+        E[:, 1] = 0.5 * np.einsum("pi,pi->p", ry, ry)
+        E[:, 2] = np.einsum("pi,pi->p", rx, ry)
+        return rx, ry, E - self.E0
+
+    def _coeff(self, rx, ry):
+        """``Cf[p, s, (a, i)]`` with ``dE_s/de = sum_ai Cf A[p, a, i, :]``."""
+        P, d = rx.shape
+        Cf = np.zeros((P, 3, 2, d))
+        Cf[:, 0, 0] = rx
+        Cf[:, 1, 1] = ry
+        Cf[:, 2, 0] = ry
+        Cf[:, 2, 1] = rx
+        return Cf.reshape(P, 3, 2 * d)
 
     def _jac(self, rx, ry):
-        Ax, Ay = self.A[:, 0], self.A[:, 1]                            # (P, 3, n)
-        jx = np.einsum("pin,pi->pn", Ax, rx)
-        jy = np.einsum("pin,pi->pn", Ay, ry)
-        jxy = np.einsum("pin,pi->pn", Ax, ry) + np.einsum("pin,pi->pn", Ay, rx)
-        return np.stack([jx, jy, jxy], axis=1)                          # (P, 3, n)
+        return np.matmul(self._coeff(rx, ry), self.A6)                # (P, 3, n)
 
     def contributions(self, e):
         """Per-point reduced forces ``W_p J_p^T n_p``, shape (P, n)."""
@@ -311,26 +329,32 @@ class _PlatePoints:
         nn = E @ self.C.T
         return np.einsum("ps,psn->pn", self.W[:, None] * nn, self._jac(rx, ry))
 
+    def _gvec(self, rx, ry, s):
+        """``g[p, a, i]`` with ``F = sum g A``: ``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x + s_1 r_y``."""
+        g = np.empty((rx.shape[0], 2, rx.shape[1]))
+        g[:, 0] = s[:, 0, None] * rx + s[:, 2, None] * ry
+        g[:, 1] = s[:, 2, None] * rx + s[:, 1, None] * ry
+        return g.ravel()
+
     def force(self, e, w):
         rx, ry, E = self._strain(e)
-        nn = (E @ self.C.T) * (w * self.W)[:, None]
-        return np.einsum("ps,psn->n", nn, self._jac(rx, ry))
+        s = (E @ self.C.T) * (w * self.W)[:, None]
+        return self._gvec(rx, ry, s) @ self.A2
 
     def force_and_tangent(self, e, w):
         rx, ry, E = self._strain(e)
         ww = w * self.W
-        nn = E @ self.C.T
-        J = self._jac(rx, ry)
-        F = np.einsum("ps,psn->n", nn * ww[:, None], J)
-        JL = np.matmul(self.Lc.T, J) * np.sqrt(ww)[:, None, None]     # L^T J
+        s = (E @ self.C.T) * ww[:, None]
+        F = self._gvec(rx, ry, s) @ self.A2
+        J = self._jac(rx, ry)                                          # (P, 3, n)
+        JL = np.matmul(self.Lc.T, J) * np.sqrt(ww)[:, None, None]      # L^T J
         n = J.shape[2]
         JL = JL.reshape(-1, n)
         K = JL.T @ JL
-        s = nn * ww[:, None]
-        Ax, Ay = self.A[:, 0], self.A[:, 1]
-        B = np.stack([s[:, 0, None, None] * Ax + s[:, 2, None, None] * Ay,
-                      s[:, 2, None, None] * Ax + s[:, 1, None, None] * Ay], axis=1)
-        K += self.A.reshape(-1, n).T @ B.reshape(-1, n)
+        S = np.empty((s.shape[0], 2, 2))                               # initial-stress part
+        S[:, 0, 0], S[:, 1, 1], S[:, 0, 1], S[:, 1, 0] = s[:, 0], s[:, 1], s[:, 2], s[:, 2]
+        B = np.matmul(S, self.A.reshape(s.shape[0], 2, -1))            # (P, 2, 3n)
+        K += self.A2.T @ B.reshape(-1, n)
         return F, K
 
     def energy(self, e, w):

@@ -11,9 +11,11 @@ classified; when another cluster is closer by the margin ``hysteresis``, the run
 
 * positions: ``e' = P'(q)``, the projection of the basis ``k'`` (boundary coordinates exact,
   interior ``M``-orthogonal): the closest state of the new span in the kinetic-energy norm;
-* velocities: ``de' = P'(v)``: the same ``M``-orthogonal projection, so the new reduced momentum
-  ``T'^T M T' de'`` equals ``T'^T M v``, the old momentum seen by the new basis (no momentum
-  along the new basis is lost or created); the energy left outside the span is reported.
+* velocities: ``de' = P'(v)``, the same projection: the boundary velocities are carried
+  exactly (so velocity constraints on boundary coordinates still hold) and the momentum along
+  every interior column is exact, ``T_i'^T M T' de' = T_i'^T M v`` (no momentum along the new
+  interior directions is lost or created); the kinetic energy left outside the span is
+  reported.
 
 Each switch is a :class:`Switch` record (time, bases, position and velocity residuals of the
 transfer, kinetic energy lost). Integration restarts consistently (generalized-alpha computes
