@@ -156,7 +156,7 @@ def local_part(n, T, sets, val, test, K, n_vectors=27, modes=3, tol=None) -> dic
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             lb = LocalBases(model, [s[::2] for s in sets], K, boundary=SEED, modes=modes,
-                            n_vectors=n_vectors, ecsw_tol=tol)
+                            n_vectors=n_vectors, ecsw_tol=tol, ecsw_level="point")
         ls = simulate_local(lb, (0.0, T), H, rho_inf=RHO, check_every=8)
         r = dict(t=ls.t, P=ls.q[:, idx].reshape(-1, 4, 3), success=ls.success)
         out[name] = errors(ref, r)
@@ -277,8 +277,8 @@ def main(argv=None):
     if "regime" in parts:
         res["regime"] = regime_part()
     if "local" in parts:
-        for K in (2, 3, 4):
-            lo = local_part(n, T, sets, val, test, K)
+        for K in (2, 3):
+            lo = local_part(n, T, sets, val, test, K, tol=1e-2)
             res[f"local_K{K}"] = lo
             print(f"local bases K = {K} ({lo['ndof']} DOF each): valid {lo['valid'][1]:.4f}, test "
                   f"{lo['test'][0]:.4f} / {lo['test'][1]:.4f}, {len(lo['test_switches'])} switches "
@@ -298,3 +298,29 @@ def main(argv=None):
 
 if __name__ == "__main__":
     main()
+
+
+def figures(json_path, out_png):
+    """Indicator beside the true error (from a study JSON with indicator parts)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    res = json.loads(Path(json_path).read_text())
+    keys = [k for k in res if k.startswith("indicator_tol")]
+    fig, axes = plt.subplots(1, len(keys), figsize=(6.2 * len(keys), 4), squeeze=False)
+    for ax, k in zip(axes[0], keys):
+        d = res[k]
+        t, tr, es = np.asarray(d["t"]), np.asarray(d["true"], dtype=float), np.asarray(d["estimate"])
+        ax.semilogy(t, tr, label="true error (vs full 4x4)")
+        ax.semilogy(t, es, "--", label="indicator estimate")
+        ax.fill_between(t, tr / 3, tr * 3, color="C0", alpha=0.12, label="factor 3 band")
+        ax.axhline(0.05, color="k", lw=0.8, ls=":", label="5 %")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("max nodal position error / 0.3 m")
+        ax.set_title(f"{res.get('chosen', '')}, ECSW {d['info']}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

@@ -62,12 +62,13 @@ class LocalBases:
         A snapshot also joins cluster ``j`` when its distance to centre ``j`` is at most
         ``(1 + overlap)`` times the distance to its own centre.
     ecsw_tol : float, optional
-        Train an ECSW sample per local basis on its cluster's snapshots.
+        Train an ECSW sample per local basis on its cluster's snapshots (every second one).
+    ecsw_level : ``"element"`` or ``"point"``
     """
 
     def __init__(self, model, snapshots, n_clusters: int, *, boundary=None, modes=0,
                  n_vectors: int = 36, features: int = 10, overlap: float = 0.2,
-                 ecsw_tol: float | None = None, seed: int = 0):
+                 ecsw_tol: float | None = None, ecsw_level: str = "element", seed: int = 0):
         from scipy.cluster.vq import kmeans2
         if isinstance(n_clusters, bool) or int(n_clusters) < 1:
             raise InputError(f"LocalBases: n_clusters must be >= 1, got {n_clusters!r}")
@@ -104,7 +105,7 @@ class LocalBases:
             red = reduce_vector(model, boundary=boundary, modes=modes,
                                 vector=[VectorPOD([Q[sel]], n_vectors=n_vectors)])
             if ecsw_tol is not None:
-                red.hyper_reduce([red.project(Q[sel])], tol=ecsw_tol)
+                red.hyper_reduce([red.project(Q[sel][::2])], tol=ecsw_tol, level=ecsw_level)
             self.bases.append(red)
 
     def features(self, Q: np.ndarray) -> np.ndarray:
