@@ -108,7 +108,7 @@ def reduced_run(cfg, spec, sets, T, h=H, force="ecsw", tol=1e-3, indicator=None)
         ec = red.hyper_reduce(sets, tol=tol)
         info = f"ECSW {ec.n_sampled}/{ec.n_elements} elements"
     elif force == "point":
-        ec = red.hyper_reduce([x[::4] for x in sets], tol=tol, level="point")
+        ec = red.hyper_reduce([x[::8] for x in sets], tol=tol, level="point")
         info = f"ECSW {ec.n_sampled}/{ec.n_points} points"
     setup = time.perf_counter() - t0
     obs = [indicator(red)] if indicator is not None else ()

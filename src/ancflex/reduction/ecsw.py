@@ -170,7 +170,13 @@ def _element_contributions(red, E: np.ndarray):
 
 def greedy_nnls(C: np.ndarray, b: np.ndarray, tol: float, max_elements: int | None = None):
     """Sparse non-negative least squares: ``w >= 0`` with few non-zeros and
-    ``||C w - b|| <= tol ||b||`` (or ``max_elements`` reached, or no progress possible)."""
+    ``||C w - b|| <= tol ||b||`` (or ``max_elements`` reached, or no progress possible).
+
+    Greedy: the candidates most positively correlated with the residual join the sample
+    (several per pass once it is large), then the NNLS on the sample is solved in its small
+    Gram form (``G = C_A^T C_A = L L^T``: ``min ||L^T z - L^{-1} C_A^T b||``, the same minimiser)
+    with ``scipy.optimize.nnls``; candidates at zero weight leave.
+    """
     n = C.shape[1]
     w = np.zeros(n)
     active: list[int] = []
@@ -189,7 +195,11 @@ def greedy_nnls(C: np.ndarray, b: np.ndarray, tol: float, max_elements: int | No
         if not top:
             break
         active.extend(top)
-        z, _ = nnls(C[:, active], b, maxiter=50 * len(active) + 100)
+        CA = C[:, active]
+        G = CA.T @ CA
+        G += np.eye(len(active)) * (1e-13 * np.trace(G) / len(active))
+        L = np.linalg.cholesky(G)
+        z, _ = nnls(L.T, np.linalg.solve(L, CA.T @ b), maxiter=50 * len(active) + 100)
         keep = z > 0
         active = [a for a, k in zip(active, keep) if k]
         w[:] = 0.0
