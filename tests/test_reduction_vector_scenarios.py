@@ -50,7 +50,7 @@ def test_vector_basis_with_ecsw_and_indicator_through_run(tmp_path, snapshots):
     assert red.ndof == 24 + n_pod + 3
     assert isinstance(run.system.nonlinear, ECSWForce)
     out = invoke("run", p, "--out", tmp_path / "o", "--vtk-every", 0)
-    assert "error indicator (linear, every 5 steps" in out and "ECSW" in out
+    assert "error indicator (reference, every 5 steps" in out and "ECSW" in out
     with h5py.File(tmp_path / "o" / "results.h5", "r") as f:
         assert f["q"].shape[1] == 108 and f["reduced/T"].shape == (108, red.ndof)
         T = f["reduced/T"][()]

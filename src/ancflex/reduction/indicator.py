@@ -21,7 +21,10 @@ accepted steps), starting from the projection error of the initial state, and re
 largest nodal position error ``max_n |eps_r,n|`` [m] and that divided by the body size
 ``length`` (the estimate of the relative position error). Each check costs one full residual,
 one full tangent and one sparse factorisation (mesh-dependent, but only every ``every`` steps).
-``mode="drift"`` drops ``K`` and ``D`` (double integral of ``M^{-1} r``: cheaper, no tangent).
+By default (``mode="reference"``) ``K``, ``D`` are those of the reference state (constant, one
+factorisation); ``mode="linear"`` takes them at the current state (accurate while the error is
+small; it explodes once compressed membrane directions have negative stiffness);
+``mode="drift"`` drops ``K`` and ``D`` (double integral of ``M^{-1} r``; far too large).
 
 Why it can work: the error of a reduced model is driven by the defect ``r``; the linearised
 error equation turns the defect into a displacement with the model's own inertia and stiffness
@@ -61,17 +64,22 @@ class ErrorIndicator:
     length : float, optional
         Length scale of the relative error [m]; default: the largest side of the bounding box
         of the reference node positions.
-    mode : ``"linear"`` (default) or ``"drift"``
+    mode : ``"reference"`` (default), ``"linear"`` or ``"drift"``
+        The stiffness of the error equation: ``K, D`` of the reference state (constant:
+        factorised once per step size; bounded estimates), of the current state (``"linear"``:
+        accurate while the error is small, but the compressed, wrinkling membrane has negative
+        tangent directions and the linear error then grows without bound), or none
+        (``"drift"``).
     """
 
     def __init__(self, reduced, every: int = 10, threshold: float = 0.05,
-                 length: float | None = None, mode: str = "linear"):
+                 length: float | None = None, mode: str = "reference"):
         if isinstance(every, bool) or int(every) < 1:
             raise InputError(f"ErrorIndicator: every must be a count >= 1, got {every!r}")
         if not float(threshold) > 0:
             raise InputError(f"ErrorIndicator: threshold must be positive, got {threshold!r}")
-        if mode not in ("linear", "drift"):
-            raise InputError(f"ErrorIndicator: mode must be 'linear' or 'drift', got {mode!r}")
+        if mode not in ("linear", "reference", "drift"):
+            raise InputError(f"ErrorIndicator: mode must be 'linear', 'reference' or 'drift', got {mode!r}")
         self.red = reduced
         self.model = m = reduced.model
         self.every = int(every)
@@ -98,8 +106,16 @@ class ErrorIndicator:
         self.warned_at: float | None = None
 
     # -- helpers -----------------------------------------------------------------------------
-    def _solve(self, A, Cq, rhs):
+    def _solve(self, A, Cq, rhs, key=None):
         m = Cq.shape[0]
+        if key is not None:                     # constant matrix: keep its factorisation
+            cached = getattr(self, "_lu", None)
+            if cached is None or cached[0] != key:
+                Z = (sp.bmat([[sp.csr_array(A), Cq.T], [Cq, None]], format="csc") if m
+                     else sp.csc_array(A))
+                self._lu = (key, spla.splu(Z))
+            x = self._lu[1].solve(np.concatenate([rhs, np.zeros(m)]) if m else rhs)
+            return x[:A.shape[0]]
         if m:
             Z = sp.bmat([[sp.csr_array(A), Cq.T], [Cq, None]], format="csc")
             x = spla.spsolve(Z, np.concatenate([rhs, np.zeros(m)]))
@@ -137,8 +153,14 @@ class ErrorIndicator:
             h = t - t0
             if h <= 0:
                 return self.estimate[-1] / self.length
-            if self.mode == "linear":
-                K, D = m.force_jacobians(t, q, v)
+            if self.mode in ("linear", "reference"):
+                if self.mode == "linear":
+                    K, D = m.force_jacobians(t, q, v)
+                else:                       # the tangent of the reference state, once
+                    if getattr(self, "_K0", None) is None:
+                        q0, v0 = m.initial_state()
+                        self._K0 = m.force_jacobians(t, q0, v0)
+                    K, D = self._K0
                 K = sp.csr_array(K)
                 A = K + (4.0 / h**2) * self.M
                 rhs = r + self.M @ (4.0 / h**2 * eps0 + 4.0 / h * deps0 + dd0)
@@ -146,7 +168,8 @@ class ErrorIndicator:
                     D = sp.csr_array(D)
                     A = A + (2.0 / h) * D
                     rhs = rhs + D @ (2.0 / h * eps0 + deps0)
-                eps = self._solve(A, Cq, rhs)
+                key = (round(h, 15), Cq.shape[0]) if (self.mode == "reference" and m.linear_constraints) else None
+                eps = self._solve(A, Cq, rhs, key)
                 deps = 2.0 / h * (eps - eps0) - deps0
                 dd = 4.0 / h**2 * (eps - eps0) - 4.0 / h * deps0 - dd0
             else:

@@ -39,7 +39,7 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
 ``indicator_every`` check every N accepted steps (default 10)
 ``indicator_threshold``  warn above this relative position error (default 0.05)
 ``indicator_length``     length scale of the relative error [m] (default: body size)
-``indicator_mode``  "linear" (default) | "drift"
+``indicator_mode``  "reference" (default) | "linear" | "drift"
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
 least one key (``enabled = true`` for all defaults).
@@ -193,7 +193,8 @@ def _reduction(t: Table) -> dict:
            "indicator_every": t.get("indicator_every", int, 10, check=at_least(1)),
            "indicator_threshold": t.get("indicator_threshold", float, 0.05, check=positive),
            "indicator_length": t.get("indicator_length", float, None, check=positive),
-           "indicator_mode": t.get("indicator_mode", str, "linear", choices=("linear", "drift"))}
+           "indicator_mode": t.get("indicator_mode", str, "reference",
+                                   choices=("reference", "linear", "drift"))}
     key = out["key"]
     if out["basis"] == "kronecker":
         for k in ("vector", "hyper_reduction", "ecsw"):
