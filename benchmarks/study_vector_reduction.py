@@ -127,23 +127,66 @@ def full_states(r):
         return f["t"][()], f["q"][()]
 
 
-def indicator_part(n, T, sets, test, spec, tol, every=8) -> dict:
-    """The indicator beside the true error (max nodal position error / L) at the stored times
-    of the full test run (every 2 ms; the indicator checks every ``every`` = 8 steps = 2 ms)."""
+def indicator_part(n, T, sets, test, spec, tol, every=8, modes=("reference", "linear")) -> dict:
+    """The indicator (both stiffness modes, one run) beside the true error (max nodal position
+    error / L) at the stored times of the full test run (every 2 ms = 8 steps)."""
     from ancflex.reduction.indicator import ErrorIndicator
     tq, Qf = full_states(test)
-    r = reduced_run(S.Config(n), spec, sets, T, force="point", tol=tol,
-                    indicator=lambda red: ErrorIndicator(red, every=every, length=L))
-    ob, red = r["observer"], r["red"]
-    t_ind, est = np.asarray(ob.t), np.asarray(ob.estimate) / L
-    true = np.full(t_ind.size, np.nan)
-    for i, tc in enumerate(t_ind):
-        j, k = int(np.argmin(np.abs(tq - tc))), int(np.argmin(np.abs(r["t"] - tc)))
-        if abs(tq[j] - tc) < 1e-9:
-            d = (Qf[j] - red.expand(r["e"][k]))[ob.pos_dofs].reshape(-1, 3)
-            true[i] = np.max(np.linalg.norm(d, axis=1)) / L
-    return dict(t=t_ind, estimate=est, true=true, corners=errors(test, r), info=r["info"],
-                wall=r["wall"])
+    model, body = S.build(S.Config(n))
+    idx = S.corner_dofs(model, body)
+    red = build_reduced(model, spec, sets)
+    ec = red.hyper_reduce([x[::8] for x in sets], tol=tol, level="point")
+    obs = [ErrorIndicator(red, every=every, length=L, mode=m) for m in modes]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = simulate(red, (0.0, T), H, rho_inf=RHO, progress=False, observers=obs, newton="modified")
+    P = (sol.q @ red.T[idx].T).reshape(-1, 4, 3)
+    out = dict(info=ec.summary(), corners=errors(test, dict(t=sol.t, P=P, success=sol.success)))
+    for ob in obs:
+        t = np.asarray(ob.t)
+        true = np.full(t.size, np.nan)
+        for i, tc in enumerate(t):
+            j, k = int(np.argmin(np.abs(tq - tc))), int(np.argmin(np.abs(sol.t - tc)))
+            if abs(tq[j] - tc) < 1e-9:
+                d = (Qf[j] - red.expand(sol.q[k]))[ob.pos_dofs].reshape(-1, 3)
+                true[i] = np.max(np.linalg.norm(d, axis=1)) / L
+        est = np.asarray(ob.estimate) / L
+        ok = np.isfinite(true) & (true > 1e-3)
+        ratio = est[ok] / true[ok]
+        out[ob.mode] = dict(t=t.tolist(), estimate=est.tolist(), true=true.tolist(),
+                            ratio_min=float(ratio.min()), ratio_max=float(ratio.max()),
+                            true_passes_5pct=float(t[true > 0.05][0]) if (true > 0.05).any() else None,
+                            estimate_passes_5pct=float(t[est > 0.05][0]) if (est > 0.05).any() else None)
+    return out
+
+
+def indicator_figure(ind: dict, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    first = True
+    for mode, ls in (("reference", "--"), ("linear", ":")):
+        if mode not in ind:
+            continue
+        d = ind[mode]
+        t, tr = np.asarray(d["t"]), np.asarray(d["true"], dtype=float)
+        if first:
+            ax.semilogy(t, tr, "k", lw=2, label="true error (reduced vs full 4x4)")
+            ax.fill_between(t, tr / 3, tr * 3, color="0.5", alpha=0.2, label="factor-3 band")
+            first = False
+        ax.semilogy(t, d["estimate"], ls, lw=1.8, label=f"indicator, mode '{mode}'")
+    ax.axhline(0.05, color="r", lw=0.8, label="5 % (warning threshold)")
+    ax.set_ylim(1e-3, 10)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max nodal position error / 0.3 m")
+    ax.set_title("error indicator vs true error: 4x4 plate, 60-DOF vector basis + ECSW", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def local_part(n, T, sets, val, test, K, n_vectors=27, modes=3, tol=None) -> dict:
@@ -256,24 +299,20 @@ def main(argv=None):
               f"{'MET' if best['test'][1] <= 0.02 else 'MISSED'}")
     chosen = dict(CANDIDATES)[res.get("chosen", "vector: 3 modes + POD 27")]
     if "indicator" in parts:
-        for tol in (1e-2, 1e-3):
-            ind = indicator_part(n, T, sets, test, chosen, tol)
-            ok = np.isfinite(ind["true"]) & (ind["true"] > 1e-3)
-            ratio = ind["estimate"][ok] / ind["true"][ok]
-            late = ind["true"] > 0.05
-            first = float(ind["t"][late][0]) if late.any() else None
-            warn = float(ind["t"][ind["estimate"] > 0.05][0]) if (ind["estimate"] > 0.05).any() else None
-            ind.update(ratio_min=float(ratio.min()), ratio_max=float(ratio.max()),
-                       true_passes_5pct=first, estimate_passes_5pct=warn)
-            res[f"indicator_tol{tol:g}"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                                            for k, v in ind.items()}
-            print(f"indicator ({chosen}, point ECSW tol {tol:g}, {ind['info']}): corners "
-                  f"{ind['corners'][0]:.4f} / {ind['corners'][1]:.4f}, wall {ind['wall']:.1f} s; "
-                  f"estimate / true in [{ratio.min():.2f}, {ratio.max():.2f}] where true > 0.1 %; "
-                  f"true passes 5 % at t = {first}, the estimate at t = {warn}", flush=True)
-            for tt in (0.05, 0.1, 0.2, 0.25, 0.3, 0.4, 0.5):
-                j = int(np.argmin(np.abs(ind["t"] - tt)))
-                print(f"   t = {ind['t'][j]:.3f}: true {ind['true'][j]:.4f}  estimate {ind['estimate'][j]:.4f}")
+        ind = indicator_part(n, T, sets, test, chosen, 1e-2)
+        res["indicator"] = ind
+        out.mkdir(parents=True, exist_ok=True)
+        indicator_figure(ind, out / f"indicator_{n}x{n}.png")
+        print(f"indicator ({ind['info']}; corners {ind['corners'][0]:.4f} / {ind['corners'][1]:.4f}):")
+        for mode in ("reference", "linear"):
+            d = ind[mode]
+            print(f"  {mode}: estimate / true in [{d['ratio_min']:.2f}, {d['ratio_max']:.2f}] where "
+                  f"true > 0.1 %; true passes 5 % at t = {d['true_passes_5pct']}, estimate at "
+                  f"{d['estimate_passes_5pct']}")
+        for tt in (0.05, 0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5):
+            j = int(np.argmin(np.abs(np.asarray(ind["reference"]["t"]) - tt)))
+            print(f"   t = {ind['reference']['t'][j]:.3f}: true {ind['reference']['true'][j]:.4f}  "
+                  f"reference {ind['reference']['estimate'][j]:.4f}  linear {ind['linear']['estimate'][j]:.4f}")
     if "regime" in parts:
         res["regime"] = regime_part()
     if "local" in parts:
@@ -298,29 +337,3 @@ def main(argv=None):
 
 if __name__ == "__main__":
     main()
-
-
-def figures(json_path, out_png):
-    """Indicator beside the true error (from a study JSON with indicator parts)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    res = json.loads(Path(json_path).read_text())
-    keys = [k for k in res if k.startswith("indicator_tol")]
-    fig, axes = plt.subplots(1, len(keys), figsize=(6.2 * len(keys), 4), squeeze=False)
-    for ax, k in zip(axes[0], keys):
-        d = res[k]
-        t, tr, es = np.asarray(d["t"]), np.asarray(d["true"], dtype=float), np.asarray(d["estimate"])
-        ax.semilogy(t, tr, label="true error (vs full 4x4)")
-        ax.semilogy(t, es, "--", label="indicator estimate")
-        ax.fill_between(t, tr / 3, tr * 3, color="C0", alpha=0.12, label="factor 3 band")
-        ax.axhline(0.05, color="k", lw=0.8, ls=":", label="5 %")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("max nodal position error / 0.3 m")
-        ax.set_title(f"{res.get('chosen', '')}, ECSW {d['info']}", fontsize=9)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
