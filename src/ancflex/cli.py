@@ -269,12 +269,17 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
     options = dict(r.options)
     if prior is not None:
         options["start"] = "consistent"
+    from .scenarios.reduction import make_indicator
+    indicator = make_indicator(sc, system)          # issue 8: error estimate of a reduced run
     try:
-        sol = simulate(system, t_span, r.h, events=r.events, writer=writer,
-                       progress=progress,
-                       throw=False, metadata=meta, **options)
+        sol = simulate(system, t_span, r.h, events=r.events, writer=writer, progress=progress,
+                       throw=False, metadata=meta, observers=[indicator] if indicator else (),
+                       **options)
     finally:
         h5.close()
+    if indicator is not None:
+        indicator.write(d / "results.h5")
+        click.echo(indicator.summary())
     _report_run(sol, system, r, d, h5, writer, vtk_every, reduced)
 
 
