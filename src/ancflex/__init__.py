@@ -10,6 +10,13 @@ from .solvers import modal_analysis, solve_static
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    if name == "sweep":               # ancflex.sweep(...): parameter sweeps (callable module)
+        import importlib
+        return importlib.import_module(".sweep", __name__)
+    raise AttributeError(f"module 'ancflex' has no attribute {name!r}")
+
 __all__ = [
     "AncflexError",
     "Body",
@@ -22,4 +29,5 @@ __all__ = [
     "modal_analysis",
     "rectangular_plate",
     "solve_static",
+    "sweep",
 ]

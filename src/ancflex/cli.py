@@ -24,6 +24,14 @@ class _Group(click.Group):
             _fail(exc)
 
 
+def _with_set(fn):
+    """The shared ``--set KEY=VALUE`` option (repeatable): scenario overrides, validated like
+    the file (:mod:`ancflex.scenarios.overrides`); passed to the command as ``overrides``."""
+    return click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                        help="Override a scenario key, e.g. --set materials.soft.E=1.2e5 "
+                             "--set 'bodies[0].mesh=[4,4]' (TOML values; repeatable).")(fn)
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="ancflex")
 def main() -> None:
@@ -35,11 +43,12 @@ def main() -> None:
 
 @main.command()
 @click.argument("scenario", type=click.Path(dir_okay=False))
-def check(scenario: str) -> None:
+@_with_set
+def check(scenario: str, overrides: tuple[str, ...] = ()) -> None:
     """Validate SCENARIO and print a summary of the model it builds."""
     from .scenarios import build_model, build_run, build_system, load_scenario
     from .scenarios.reduction import describe
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     # with a [dynamics] table, also build latches, drives, drag and their events
     if sc.sections.get("dynamics"):
         r = build_run(sc)
@@ -61,13 +70,15 @@ def check(scenario: str) -> None:
 @click.option("--n", "n_modes", type=int, default=None, help="Number of modes (default: [modal] n_modes).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Write modes.json and modes.h5 here.")
-def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) -> None:
+@_with_set
+def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None,
+          overrides: tuple[str, ...] = ()) -> None:
     """Linear modal analysis about the reference state."""
     from .scenarios import build_model, build_system, load_scenario
     from .scenarios.reduction import describe
     from .solvers import modal_analysis
     from .solvers.modal import ModalResult
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     model = build_model(sc)
     system = build_system(sc, model)
     res = modal_analysis(system, n_modes or sc.modal["n_modes"])
@@ -95,14 +106,15 @@ def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) ->
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Directory for static.json and static.h5 (default: no files).")
-def static(scenario: str, out: str | None) -> None:
+@_with_set
+def static(scenario: str, out: str | None, overrides: tuple[str, ...] = ()) -> None:
     """Nonlinear static equilibrium (Newton with load steps)."""
     import dataclasses
 
     from .scenarios import build_model, build_system, load_scenario
     from .scenarios.reduction import describe
     from .solvers import solve_static
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     model = build_model(sc)
     system = build_system(sc, model)
     res = solve_static(system, n_steps=sc.static["n_steps"], tol=sc.static["tol"])
@@ -132,14 +144,16 @@ def static(scenario: str, out: str | None) -> None:
                    "100 frames).")
 @click.option("--progress/--no-progress", default=None,
               help="Progress bar (default: [dynamics] progress, when stderr is a terminal).")
-def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None) -> None:
+@_with_set
+def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | None,
+        overrides: tuple[str, ...] = ()) -> None:
     """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
     from .integrate import simulate
     from .io.export import EveryNth, Tee, VTKWriter
     from .io.results import ResultsWriter
     from .scenarios import build_run, load_scenario
     from .scenarios.reduction import describe
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     r = build_run(sc)
     system = r.system          # the reduced model with a [reduction] table, else r.model
     reduced = system is not r.model
@@ -202,7 +216,9 @@ def run(scenario: str, out: str | None, vtk_every: int | None, progress: bool | 
 
 def _register() -> None:
     from .reproduce.command import reproduce
+    from .sweep.command import sweep
     main.add_command(reproduce)
+    main.add_command(sweep)
 
 
 _register()

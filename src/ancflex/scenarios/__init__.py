@@ -16,7 +16,9 @@ from .loader import Scenario, build_model, load_scenario
 from .reduction import build_system  # registers [reduction]
 
 __all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_scenario"]
+from ..sweep import spec as _sweep_spec  # noqa: F401  registers [sweep]
 from . import (
     bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
+    initial,  # noqa: F401  [[initial_pose]], [initial_perturbation]: after rigid
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
 )

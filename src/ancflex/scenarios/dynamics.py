@@ -26,7 +26,8 @@ Tables (every key is documented in ``docs/dynamics.md``; unknown keys raise)
                 'sinusoid' (amplitude, frequency [Hz], phase [rad]) | 'ramp' (distance,
                 duration), t_start = 0
 ``[[initial_velocity]]``  body (default: every body), nodes (default: all), velocity,
-                angular_velocity, center: a rigid velocity field ``v + w x (r - c)``
+                angular_velocity, center: a rigid velocity field ``v + w x (r - c)`` at the
+                initial positions (after ``[[initial_pose]]``, :mod:`.initial`)
 
 An ``{event}`` is an inline table: ``{when = "time", t = 0.2}`` (fires exactly at t) or
 ``{when = "below" | "above", component = 2, value = 0.0}`` (a state event: fires when the
@@ -400,7 +401,8 @@ def _initial_velocities(model: Model, entries: list[dict], drives: dict, t0: flo
     coordinates (so that the start is consistent with the drives)."""
     d = model.dim
     v0 = np.zeros(model.ndof)
-    q0 = model.reference_coordinates()
+    # the field acts on the initial positions ([[initial_pose]] may have moved the bodies)
+    q0 = model.reference_coordinates() if model._q0_override is None else model._q0_override
     for e in entries:
         key = e["key"]
         if e["body"] is None:

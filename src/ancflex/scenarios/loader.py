@@ -116,8 +116,11 @@ def _plate(t: Table, dim: int):
     return m, params
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every error names the TOML key."""
+def load_scenario(path: str | Path, overrides=None) -> Scenario:
+    """Read and validate a scenario file; every error names the TOML key.
+
+    ``overrides``: ``['materials.soft.E=1.2e5', 'bodies[0].mesh=[4,4]']`` or a mapping
+    ``{key: value}``, set before validation (:mod:`ancflex.scenarios.overrides`)."""
     path = Path(path)
     if not path.exists():
         raise ScenarioError("", f"scenario file '{path}' does not exist")
@@ -125,12 +128,30 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"{path} is not valid TOML: {exc}") from exc
-    sc = parse_scenario(data)
+    sc = parse_scenario(data, overrides)
     sc.path = path
     return sc
 
 
-def parse_scenario(data: dict) -> Scenario:
+def parse_scenario(data: dict, overrides=None) -> Scenario:
+    """Validate TOML ``data`` (with ``overrides`` applied first) into a :class:`Scenario`."""
+    if not overrides:
+        return _parse_scenario(data)
+    from .overrides import apply_overrides, format_key, parse_overrides
+    items = parse_overrides(overrides)
+    data = apply_overrides(data, items)
+    try:
+        return _parse_scenario(data)
+    except ScenarioError as exc:
+        keys = [format_key(p) for p, _ in items]
+        hit = [k for k in keys if exc.key and (exc.key == k or exc.key.startswith((k + ".", k + "["))
+                                               or k.startswith((exc.key + ".", exc.key + "[")))]
+        if hit:
+            exc.args = (f"{exc.args[0]} (set by the override {hit[-1]}=...)",)
+        raise
+
+
+def _parse_scenario(data: dict) -> Scenario:
     root = Table(data, "")
     meta = root.sub("scenario")
     name, desc = "scenario", ""
