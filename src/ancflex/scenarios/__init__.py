@@ -19,6 +19,6 @@ __all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_
 from ..sweep import spec as _sweep_spec  # noqa: F401  registers [sweep]
 from . import (
     bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
-    initial,  # noqa: F401  [[initial_pose]], [initial_perturbation]: after rigid
+    initial,  # noqa: F401  registers [[initial_pose]], [initial_perturbation]
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
 )

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
+from . import rigid as _rigid  # noqa: F401  its hook (rigid bodies) must run before ours
 from .loader import MODEL_HOOKS, array_section, section
 from .schema import Table, non_negative
 

@@ -171,6 +171,8 @@ def _parse_scenario(data: dict) -> Scenario:
         try:
             mats[mname] = Material(E=sub.get("E", float), rho=sub.get("rho", float),
                                    nu=sub.get("nu", float, 0.3))
+        except ScenarioError:
+            raise
         except InputError as exc:
             raise ScenarioError(sub.path, str(exc)) from exc
         sub.finish()

@@ -10,7 +10,9 @@ The overridden data go through the same strict validation as the file itself
 (:func:`ancflex.scenarios.loader.parse_scenario`), so a wrong type or range is reported with
 the key, and a key the schema does not know is an "unknown key" error naming it.  Missing
 tables on the way are created (``dynamics.rho_inf`` in a file without ``rho_inf``); an array
-index must exist (``bodies[3]`` in a file with one body is an error naming ``bodies[3]``).
+index must exist or be one past the end, which appends an entry (``initial_pose[0].angle=0.1``
+in a file without ``[[initial_pose]]``; ``bodies[3]`` in a file with one body is an error
+naming ``bodies[3]``).
 """
 from __future__ import annotations
 
@@ -128,18 +130,21 @@ def apply_overrides(data: dict, overrides) -> dict:
             if isinstance(p, int):
                 if not isinstance(node, list):
                     raise ScenarioError(here, f"'{format_key(path[:n])}' is not an array; "
-                                        "drop the index")
-                if p >= len(node):
+                                        "drop the index (in an override)")
+                if p == len(node):                  # one past the end: a new entry
+                    node.append({} if not last else None)
+                if p > len(node) - 1:
                     raise ScenarioError(here, f"index out of range: the scenario has "
                                         f"{len(node)} entr{'y' if len(node) == 1 else 'ies'} "
-                                        f"in '{format_key(path[:n])}'")
+                                        f"in '{format_key(path[:n])}' (in an override)")
                 if last:
                     node[p] = copy.deepcopy(value)
                 else:
                     node = node[p]
             else:
                 if not isinstance(node, dict):
-                    raise ScenarioError(here, f"'{format_key(path[:n])}' is not a table")
+                    raise ScenarioError(here, f"'{format_key(path[:n])}' is not a table (in "
+                                        "an override)")
                 if last:
                     node[p] = copy.deepcopy(value)
                 else:
