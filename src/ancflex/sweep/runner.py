@@ -216,7 +216,7 @@ class _Dask:
         elif scheduler is None or scheduler == "local":
             n = n_workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR,
+                                        dashboard_address=":0", silence_logs=logging.ERROR,
                                         env=dict(WORKER_ENV))
             self.client = Client(self.cluster)
         else:
