@@ -12,14 +12,14 @@ import pandas as pd
 import pytest
 
 pytest.importorskip("distributed")
-from distributed import Client, LocalCluster  # noqa: E402
+from distributed import Client, LocalCluster
 
-import ancflex  # noqa: E402
-from ancflex.errors import ScenarioError  # noqa: E402
-from ancflex.integrate import simulate  # noqa: E402
-from ancflex.scenarios import build_run, load_scenario  # noqa: E402
-from ancflex.sweep.probes import STANDARD_COLUMNS  # noqa: E402
-from ancflex.sweep.runner import read_summary, summary_frame, write_summary  # noqa: E402
+import ancflex
+from ancflex.errors import ScenarioError
+from ancflex.integrate import simulate
+from ancflex.scenarios import build_run, load_scenario
+from ancflex.sweep.probes import STANDARD_COLUMNS
+from ancflex.sweep.runner import read_summary, summary_frame, write_summary
 
 TINY = """
 [scenario]
@@ -127,7 +127,7 @@ def test_failing_runs_are_recorded(client, tiny, tmp_path):
 
 
 def test_a_sweep_where_every_run_is_invalid_is_an_error(tiny, tmp_path):
-    with pytest.raises(ScenarioError, match="materials.steel.EE"):
+    with pytest.raises(ScenarioError, match=r"materials\.steel\.EE"):
         ancflex.sweep(tiny, vary={"materials.steel.EE": [1, 2]}, scheduler="serial",
                       out=tmp_path / "e", progress=False)
 
