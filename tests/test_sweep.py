@@ -11,7 +11,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-pytest.importorskip("distributed")
 from distributed import Client, LocalCluster
 
 import ancflex
@@ -210,3 +209,22 @@ def test_summary_columns_and_dtypes(tmp_path):
         for c in ("run", "a.b", "n", "p", "n_steps", "wall_time"):
             assert back[c].dtype == df[c].dtype, c
         assert back["message"].tolist() == ["done", "bad"]
+
+
+def _product(x, y, scale=1.0):
+    if x < 0:
+        raise ValueError("x must be >= 0")
+    return {"f": scale * x * y, "shape": [x, y]}
+
+
+def test_map_function_over_keywords(client, tmp_path):
+    df = ancflex.sweep.map_function(_product, vary={"x": [1.0, -1.0, 3.0], "y": [2.0, 5.0]},
+                                    fixed={"scale": 0.5}, scheduler=client, out=tmp_path,
+                                    progress=False)
+    assert list(df["run"]) == list(range(6))
+    ok = df[df["status"] == "ok"]
+    np.testing.assert_array_equal(ok["f"], 0.5 * ok["x"] * ok["y"])
+    bad = df[df["status"] == "error"]
+    assert list(bad["x"]) == [-1.0, -1.0] and bad["message"].str.contains("x must be").all()
+    assert df["shape"][0] == "[1.0, 2.0]"
+    assert (tmp_path / "summary.parquet").exists()

@@ -5,7 +5,9 @@
     import ancflex
     df = ancflex.sweep("examples/sweep_falling_plate.toml", vary={"materials.soft.E": [5e4, 1e5]})
 
-``ancflex sweep SCENARIO`` is the command line; ``docs/sweep.md`` the guide.  Importing this
+:func:`ancflex.sweep.map_function` sweeps a Python function (e.g. over the fields of a
+configuration dataclass such as the flipping robot's).  ``ancflex sweep SCENARIO`` is the
+command line; ``docs/sweep.md`` the guide.  Importing this
 package does not import Dask (the ``[sweep]`` table parser is registered with the scenario
 loader from :mod:`ancflex.sweep.spec`).
 """
@@ -14,7 +16,7 @@ from __future__ import annotations
 import sys
 import types
 
-__all__ = ["read_summary", "run_one", "sweep"]
+__all__ = ["map_function", "read_summary", "run_one", "sweep"]
 
 
 def sweep(*args, **kwargs):
@@ -24,7 +26,7 @@ def sweep(*args, **kwargs):
 
 
 def __getattr__(name):
-    if name in ("read_summary", "run_one", "summary_frame"):
+    if name in ("map_function", "read_summary", "run_one", "summary_frame"):
         from . import runner
         return getattr(runner, name)
     raise AttributeError(name)

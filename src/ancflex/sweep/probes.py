@@ -16,7 +16,7 @@ Probes (``[[sweep.probes]]``, each with a ``name``, the column prefix):
                        NaN after the last step of a failed run
 ``type = "max"|"min"`` ``body`` (default every body), ``nodes`` (default all), ``of`` =
                        ``x|y|z`` (position component), ``displacement`` (distance from the
-                       reference position) or ``speed``: columns ``NAME`` and ``NAME.t``
+                       initial position) or ``speed``: columns ``NAME`` and ``NAME.t``
                        (when it is reached)
 ``type = "event"``     ``event`` (its name): column ``NAME`` = time of its first firing (NaN
                        when it did not fire)
@@ -106,8 +106,7 @@ def evaluate_probes(probes: list[dict], model, t: np.ndarray, q: np.ndarray, v: 
                     raise ScenarioError(p["key"] + ".of", f"'{of}' does not exist in {d}D")
                 val = q[:, dofs[:, c]]
             elif of == "displacement":
-                ref = model.reference_coordinates()[dofs]
-                val = np.linalg.norm(q[:, dofs] - ref[None], axis=2)
+                val = np.linalg.norm(q[:, dofs] - q[:1, dofs], axis=2)
             else:
                 val = np.linalg.norm(v[:, dofs], axis=2)
             if val.size:

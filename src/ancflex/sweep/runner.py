@@ -198,9 +198,9 @@ def read_summary(out) -> Any:
 class _Serial:
     """Runs tasks in this process, one by one (``scheduler='serial'``)."""
 
-    def run(self, tasks, on_row):
+    def run(self, tasks, on_row, fn=None):
         for t in tasks:
-            on_row(t["index"], run_one(t))
+            on_row(t["index"], (fn or run_one)(t))
 
     def close(self):
         pass
@@ -222,11 +222,11 @@ class _Dask:
         else:
             self.client = Client(scheduler)
 
-    def run(self, tasks, on_row):
+    def run(self, tasks, on_row, fn=None):
         from distributed import as_completed
         futs = {}
         for t in tasks:
-            f = self.client.submit(run_one, t, pure=False, key=f"ancflex-run-{t['index']:05d}-"
+            f = self.client.submit(fn or run_one, t, pure=False, key=f"ancflex-run-{t['index']:05d}-"
                                    f"{os.getpid()}-{time.time_ns()}")
             futs[f] = t["index"]
         for f in as_completed(list(futs)):
@@ -426,4 +426,90 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
         summary = write_summary(df, out, summary_format)
     df.attrs["sweep_dir"] = str(out)
     df.attrs["summary"] = str(summary)
+    return df
+
+
+# ------------------------------------------------------------------------------- functions
+def call_one(task: dict) -> dict:
+    """One run of :func:`map_function`: ``fn(**fixed, **params)``; never raises."""
+    from .._threads import blas_threads
+    wall0 = time.perf_counter()
+    row: dict[str, Any] = {"run": int(task["index"]), "status": "ok", "message": "",
+                           "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    try:
+        with blas_threads():
+            res = task["fn"](**task["fixed"], **task["params"])
+        if res is not None:
+            if not isinstance(res, dict):
+                raise TypeError(f"the function must return a dict of columns, got "
+                                f"{type(res).__name__}")
+            for k, v in res.items():
+                if k in ("run", "status", "message", "wall_time", "worker"):
+                    raise ValueError(f"the function returned the reserved column {k!r}")
+                row[k] = v if isinstance(v, (bool, int, float, str)) or v is None else (
+                    float(v) if np.ndim(v) == 0 else json.dumps(v, default=_json_default))
+    except Exception as exc:
+        row["status"] = "error"
+        row["message"] = f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - wall0
+    return row
+
+
+def map_function(fn, *, vary: dict | None = None, zip: dict | None = None,
+                 sample: dict | None = None, n_samples: int | None = None, seed: int = 0,
+                 log: list | None = None, fixed: dict | None = None, out=None, scheduler=None,
+                 n_workers: int | None = None, progress: bool | None = None,
+                 summary_format: str = "auto"):
+    """Sweep a Python function: ``fn(**fixed, **params)`` for every parameter set of the grid /
+    zip / Latin-hypercube axes (as :func:`sweep`, keys are the function's keyword names, e.g.
+    the fields of a configuration dataclass).  ``fn`` returns a dict of scalar columns (lists
+    are stored as JSON); an exception is an ``error`` row with its message.  Returns the table
+    (``run``, the parameters, the function's columns, ``status``, ``message``, ``wall_time``,
+    ``worker``); with ``out``, also ``out/summary.parquet`` (or ``.csv``).  ``fn`` must be
+    importable by the workers (a module-level function; Dask pickles closures too)."""
+    import sys
+
+    import pandas as pd
+    spec = SweepSpec(grid=dict(vary or {}), zip=dict(zip or {}))
+    if sample:
+        from .spec import _check_random
+        spec.random = {"n": int(n_samples or 0), "seed": int(seed), "log": list(log or []),
+                       "ranges": {k: [float(a), float(b)] for k, (a, b) in sample.items()}}
+        if spec.random["n"] < 1:
+            raise ScenarioError("n_samples", "give the number of samples (>= 1)")
+        _check_random(spec.random, "sample")
+    params = spec.runs()
+    tasks = [{"index": i, "fn": fn, "fixed": dict(fixed or {}), "params": p}
+             for i, p in enumerate(params)]
+    rows: dict[int, dict] = {}
+    if progress is None:
+        progress = sys.stderr.isatty()
+    from tqdm import tqdm
+    bar = tqdm(total=len(tasks), unit="run", desc="sweep", disable=not progress)
+
+    def on_row(i, row):
+        rows[i] = row
+        bar.update(1)
+
+    try:
+        ex = _Serial() if scheduler == "serial" else _Dask(scheduler, n_workers)
+        try:
+            ex.run(tasks, on_row, call_one)
+        finally:
+            ex.close()
+    finally:
+        bar.close()
+    data = []
+    for i in sorted(rows):
+        r = dict(rows[i])
+        data.append({"run": r.pop("run"), **{k: _param_value(v) for k, v in params[i].items()},
+                     **{k: v for k, v in r.items()
+                        if k not in ("status", "message", "wall_time", "worker")},
+                     "status": r["status"], "message": r["message"],
+                     "wall_time": r["wall_time"], "worker": r["worker"]})
+    df = pd.DataFrame(data)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        df.attrs["summary"] = str(write_summary(df, out, summary_format))
     return df
