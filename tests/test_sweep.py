@@ -10,7 +10,6 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
-
 from distributed import Client, LocalCluster
 
 import ancflex
