@@ -1,6 +1,6 @@
 """Sweeps on Dask: speed-up of a local cluster over serial runs, overhead per run, identity.
 
-    python benchmarks/bench_sweep.py [--runs 8] [--t-end 0.25] [--tiny 40] [--workers 2]
+    python benchmarks/bench_sweep.py [--runs 8] [--t-end 0.25] [--tiny 40] [--workers 2] [--repeat 2]
 
 1. ``--runs`` falling-plate runs (examples/sweep_falling_plate.toml: E x tilt, shortened to
    ``--t-end`` s) serially in this process (``scheduler='serial'``, the same code path as
@@ -64,36 +64,47 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=0.25)
     ap.add_argument("--tiny", type=int, default=40)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--repeat", type=int, default=2)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     print(f"cores {os.cpu_count()}, workers {a.workers}, load average before "
           f"{tuple(round(x, 2) for x in os.getloadavg())}")
 
     # ---------------------------------------------------------------- 1. speed-up
+    # serial and cluster sweeps alternate (--repeat times) so that a change of the machine's
+    # load hits both; the cluster is started once (its start-up is timed separately)
     angles = np.linspace(0.0, 0.6, a.runs).tolist()
     kw = dict(vary={"initial_pose[0].angle": angles},
               overrides=[f"dynamics.t_end={a.t_end}", "sweep.grid={}"], progress=False)
     t = time.perf_counter()
-    serial = ancflex.sweep(PLATE, scheduler="serial", out=tmp / "serial", **kw)
-    t_serial = time.perf_counter() - t
-    t = time.perf_counter()
     ex = _Dask(None, a.workers)
     t_start = time.perf_counter() - t
-    t = time.perf_counter()
-    par = ancflex.sweep(PLATE, scheduler=ex.client, out=tmp / "dask", **kw)
-    t_par = time.perf_counter() - t
+    ts, tp, cpu_s, cpu_p = [], [], [], []
+    for rep in range(a.repeat):
+        t = time.perf_counter()
+        serial = ancflex.sweep(PLATE, scheduler="serial", out=tmp / f"serial{rep}", **kw)
+        ts.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        par = ancflex.sweep(PLATE, scheduler=ex.client, out=tmp / f"dask{rep}", **kw)
+        tp.append(time.perf_counter() - t)
+        cpu_s.append(float(serial["cpu_time"].sum() / serial["wall_time"].sum()))
+        cpu_p.append(float(par["cpu_time"].sum() / par["wall_time"].sum()))
+        print(f"  repeat {rep}: serial {ts[-1]:.2f} s, cluster {tp[-1]:.2f} s, ratio "
+              f"{ts[-1] / tp[-1]:.2f}; CPU share of a run: serial {cpu_s[-1]:.2f}, cluster "
+              f"{cpu_p[-1]:.2f}; load {os.getloadavg()[0]:.2f}")
     ex.close()
     assert (serial["status"] == "ok").all() and (par["status"] == "ok").all()
-    same = all(np.array_equal(h5py.File(tmp / "serial" / d / "results.h5")["q"][:],
-                              h5py.File(tmp / "dask" / d / "results.h5")["q"][:])
+    same = all(np.array_equal(h5py.File(tmp / "serial0" / d / "results.h5")["q"][:],
+                              h5py.File(tmp / "dask0" / d / "results.h5")["q"][:])
                for d in serial["dir"])
     n_steps = int(serial["n_steps"].iloc[0])
     print(f"\n{a.runs} falling-plate runs (108 coordinates, {n_steps} steps each, t_end = "
-          f"{a.t_end} s):")
-    print(f"  serial, this process          {t_serial:8.2f} s  ({t_serial / a.runs:.2f} s/run)")
-    print(f"  LocalCluster({a.workers} workers)       {t_par:8.2f} s  + start-up {t_start:.2f} s")
-    print(f"  speed-up                      {t_serial / t_par:8.2f}x  (with start-up "
-          f"{t_serial / (t_par + t_start):.2f}x)")
+          f"{a.t_end} s), best of {a.repeat}:")
+    print(f"  serial, this process          {min(ts):8.2f} s  ({min(ts) / a.runs:.2f} s/run)")
+    print(f"  LocalCluster({a.workers} workers)       {min(tp):8.2f} s  + start-up {t_start:.2f} s")
+    print(f"  speed-up                      {min(ts) / min(tp):8.2f}x  (goal >= 1.8; with "
+          f"start-up {min(ts) / (min(tp) + t_start):.2f}x; per repeat "
+          f"{', '.join(f'{x / y:.2f}' for x, y in zip(ts, tp))})")
     print(f"  results bitwise identical     {same}")
     print(f"  load average now {tuple(round(x, 2) for x in os.getloadavg())}")
 

@@ -143,8 +143,8 @@ def test_resume_skips_finished_runs(client, tiny, tmp_path):
     new = {i: os.stat(out / f"run_{i:04d}" / "results.h5").st_mtime_ns for i in range(4)}
     assert [new[i] == stamp[i] for i in range(4)] == [True, False, True, False]
     assert (df2["worker"][[1, 3]] == f"{os.uname().nodename}:{os.getpid()}").all()
-    pd.testing.assert_frame_equal(df1.drop(columns=["worker", "wall_time", "sim_wall_time"]),
-                                  df2.drop(columns=["worker", "wall_time", "sim_wall_time"]))
+    pd.testing.assert_frame_equal(df1.drop(columns=["worker", "wall_time", "sim_wall_time", "cpu_time"]),
+                                  df2.drop(columns=["worker", "wall_time", "sim_wall_time", "cpu_time"]))
     with pytest.raises(ScenarioError, match="different sweep"):
         ancflex.sweep(tiny, scheduler="serial", resume=True,
                       zip={"materials.steel.E": [1e7, 5e7, 3e7, 4e7]}, out=out, progress=False)
@@ -227,3 +227,26 @@ def test_map_function_over_keywords(client, tmp_path):
     assert list(bad["x"]) == [-1.0, -1.0] and bad["message"].str.contains("x must be").all()
     assert df["shape"][0] == "[1.0, 2.0]"
     assert (tmp_path / "summary.parquet").exists()
+
+
+def test_cli_sweep_options(tiny, tmp_path):
+    from click.testing import CliRunner
+
+    from ancflex.cli import main
+    out = tmp_path / "cli"
+    res = CliRunner().invoke(main, ["sweep", str(tiny), "--scheduler", "serial", "--out", str(out),
+                                    "--vary", "bodies[0].start=[0.0, 0.0],[0.0, 1.0]",
+                                    "--zip", "materials.steel.E=1e7,2e7",
+                                    "--set", "dynamics.t_end=0.01", "--format", "csv"])
+    assert res.exit_code == 0, res.output
+    assert "4 runs" in res.output and "4 ok" in res.output
+    df = read_summary(out)
+    assert list(df["bodies[0].start"]) == ["[0.0, 0.0]"] * 2 + ["[0.0, 1.0]"] * 2
+    assert list(df["materials.steel.E"]) == [1e7, 2e7, 1e7, 2e7]
+    # the pendulum hung 1 m higher is the same pendulum 1 m higher (gravity is uniform)
+    np.testing.assert_allclose(df["lowest"][2:].to_numpy() - df["lowest"][:2].to_numpy(), 1.0,
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(df["t_final"], 0.01)
+    res = CliRunner().invoke(main, ["sweep", str(tiny), "--scheduler", "serial", "--out",
+                                    str(tmp_path / "x"), "--sample", "materials.steel.E=1e7"])
+    assert res.exit_code == 2 and "KEY=lo,hi" in res.output

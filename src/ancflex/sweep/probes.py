@@ -7,7 +7,8 @@ e.g. a bad parameter), ``message``, ``t_final`` [s], ``n_steps``, ``n_newton``, 
 ``events`` (JSON list of ``[name, t]``), ``energy_drift`` = ``max |E - E0|`` [J],
 ``energy_drift_rel`` (over the largest kinetic energy), ``max_constraint_residual``,
 ``wall_time`` [s] (the whole run: build, integration, writing), ``sim_wall_time`` [s] (the
-integration alone), ``worker``, ``dir``.
+integration alone), ``cpu_time`` [s] (CPU time of the worker process during the run: well
+below ``wall_time`` when the machine is oversubscribed), ``worker``, ``dir``.
 
 Probes (``[[sweep.probes]]``, each with a ``name``, the column prefix):
 
@@ -36,6 +37,7 @@ STANDARD_COLUMNS = {
     "n_steps": "int64", "n_newton": "int64", "n_events": "int64", "events": "str",
     "energy_drift": "float64", "energy_drift_rel": "float64",
     "max_constraint_residual": "float64", "wall_time": "float64", "sim_wall_time": "float64",
+    "cpu_time": "float64",
     "worker": "str", "dir": "str",
 }
 _AXES = "xyz"

@@ -66,7 +66,7 @@ def run_one(task: dict) -> dict:
     from ..scenarios import build_run
     from ..scenarios.loader import parse_scenario
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     d = Path(task["dir"]) if task.get("dir") else None
     row: dict[str, Any] = {"run": int(task["index"]), "status": "error", "message": "",
                            "worker": f"{socket.gethostname()}:{os.getpid()}",
@@ -111,6 +111,7 @@ def run_one(task: dict) -> dict:
     for col in probe_columns(probes, dim):
         row.setdefault(col, float("nan"))
     row["wall_time"] = time.perf_counter() - wall0
+    row["cpu_time"] = time.process_time() - cpu0
     if d is not None:
         d.mkdir(parents=True, exist_ok=True)
         _atomic_json(d / "row.json", {"overrides": [[k, v] for k, v in task["overrides"]],
