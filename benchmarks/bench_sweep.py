@@ -6,11 +6,15 @@
    ``--t-end`` s) serially in this process (``scheduler='serial'``, the same code path as
    ``ancflex run``) and on a LocalCluster of ``--workers`` processes; the ratio is printed
    with and without the cluster's start-up.  The results are compared bitwise.
-2. Overhead per run: ``--tiny`` tiny runs (a 2-element cable, 5 steps) one by one in this
-   process against the same runs through a 1-worker cluster (already started):
-   ``(sweep wall time - serial wall time) / runs``.
+2. Overhead per run: ``--tiny`` tiny runs (a 2-element cable, 5 steps) through a 1-worker
+   cluster (already started): sweep wall time per run minus the mean time inside
+   ``run_one`` (the run itself, as ``ancflex run`` would do it).
 
-The machine may be shared: ``os.getloadavg()`` is printed before and after.
+The machine may be shared: ``os.getloadavg()`` is printed, and the CPU share of the runs
+(CPU time / wall time).  On a Linux machine with ``sched_autogroup_enabled`` the kernel shares
+the CPUs between sessions, not processes: when other sessions keep both cores busy, a session
+gets about the same CPU time with one process or two, and no parallel speed-up is possible;
+the CPU seconds per run show that the work per run is the same serially and on the cluster.
 """
 from __future__ import annotations
 
@@ -87,11 +91,13 @@ def main() -> None:
         t = time.perf_counter()
         par = ancflex.sweep(PLATE, scheduler=ex.client, out=tmp / f"dask{rep}", **kw)
         tp.append(time.perf_counter() - t)
+        cpu_run = (float(serial["cpu_time"].mean()), float(par["cpu_time"].mean()))
         cpu_s.append(float(serial["cpu_time"].sum() / serial["wall_time"].sum()))
         cpu_p.append(float(par["cpu_time"].sum() / par["wall_time"].sum()))
         print(f"  repeat {rep}: serial {ts[-1]:.2f} s, cluster {tp[-1]:.2f} s, ratio "
               f"{ts[-1] / tp[-1]:.2f}; CPU share of a run: serial {cpu_s[-1]:.2f}, cluster "
-              f"{cpu_p[-1]:.2f}; load {os.getloadavg()[0]:.2f}")
+              f"{cpu_p[-1]:.2f}; CPU s per run: serial {cpu_run[0]:.2f}, cluster {cpu_run[1]:.2f}; "
+              f"load {os.getloadavg()[0]:.2f}")
     ex.close()
     assert (serial["status"] == "ok").all() and (par["status"] == "ok").all()
     same = all(np.array_equal(h5py.File(tmp / "serial0" / d / "results.h5")["q"][:],
@@ -109,29 +115,32 @@ def main() -> None:
     print(f"  load average now {tuple(round(x, 2) for x in os.getloadavg())}")
 
     # ---------------------------------------------------------------- 2. overhead per run
+    # within one sweep on a 1-worker cluster: wall time per run minus the mean time spent
+    # inside run_one (build, integrate, write results.h5 and row.json), i.e. everything the
+    # sweep adds: submission, scheduling, transfer, the client's table and progress
     p = tmp / "tiny.toml"
     p.write_text(TINY)
     kw = dict(vary={"materials.m.E": np.linspace(1e7, 3e7, a.tiny).tolist()}, progress=False)
-    ancflex.sweep(p, scheduler="serial", out=tmp / "warm", results=False, **kw)   # imports
-    t = time.perf_counter()
-    s = ancflex.sweep(p, scheduler="serial", out=tmp / "t_serial", **kw)
-    t_s = time.perf_counter() - t
     ex = _Dask(None, 1)
     ancflex.sweep(p, scheduler=ex.client, out=tmp / "t_warm", **kw)                # warm worker
-    t = time.perf_counter()
-    d = ancflex.sweep(p, scheduler=ex.client, out=tmp / "t_dask", **kw)
-    t_d = time.perf_counter() - t
+    over, alone, serial_over = [], [], []
+    for rep in range(a.repeat + 1):
+        t = time.perf_counter()
+        d = ancflex.sweep(p, scheduler=ex.client, out=tmp / f"t_dask{rep}", **kw)
+        t_d = time.perf_counter() - t
+        assert (d["status"] == "ok").all()
+        alone.append(float(d["wall_time"].mean()))
+        over.append(t_d / a.tiny - alone[-1])
+        t = time.perf_counter()
+        s = ancflex.sweep(p, scheduler="serial", out=tmp / f"t_serial{rep}", **kw)
+        serial_over.append((time.perf_counter() - t) / a.tiny - float(s["wall_time"].mean()))
     ex.close()
-    run_alone = float(s["wall_time"].mean())
-    print(f"\n{a.tiny} tiny runs ({int(s['n_steps'].iloc[0])} steps, "
-          f"{1e3 * run_alone:.1f} ms per run inside run_one):")
-    print(f"  serial sweep, this process    {1e3 * t_s / a.tiny:8.1f} ms/run")
-    print(f"  1-worker LocalCluster sweep   {1e3 * t_d / a.tiny:8.1f} ms/run")
-    print(f"  overhead of Dask per run      {1e3 * (t_d - t_s) / a.tiny:8.1f} ms "
-          f"(goal < 50 ms)")
-    print(f"  overhead beyond the run       {1e3 * (t_d / a.tiny - run_alone):8.1f} ms "
-          "(sweep wall time per run - run_one's own wall time)")
-    assert (d["status"] == "ok").all()
+    print(f"\n{a.tiny} tiny runs ({int(d['n_steps'].iloc[0])} steps; median of {a.repeat + 1}):")
+    print(f"  time inside run_one           {1e3 * np.median(alone):8.1f} ms/run")
+    print(f"  overhead per run, 1-worker LocalCluster  {1e3 * np.median(over):6.1f} ms "
+          f"(goal < 50 ms; per repeat {', '.join(f'{1e3 * x:.1f}' for x in over)})")
+    print(f"  overhead per run, serial in-process      {1e3 * np.median(serial_over):6.1f} ms "
+          "(the table, row.json, validation)")
     print(f"  load average after {tuple(round(x, 2) for x in os.getloadavg())}")
     shutil.rmtree(tmp, ignore_errors=True)
 

@@ -188,10 +188,12 @@ def read_summary(out) -> Any:
     out = Path(out)
     if (out / "summary.parquet").exists():
         return pd.read_parquet(out / "summary.parquet")
-    df = pd.read_csv(out / "summary.csv")
-    for c, t in STANDARD_COLUMNS.items():
-        if t == "str" and c in df:
-            df[c] = df[c].fillna("").astype("str")
+    path = out / "summary.csv"
+    header = pd.read_csv(path, nrows=0).columns
+    text = {c: "str" for c, t in STANDARD_COLUMNS.items() if t == "str" and c in header}
+    df = pd.read_csv(path, dtype=text)
+    for c in text:
+        df[c] = df[c].fillna("")
     return df
 
 
