@@ -4,7 +4,8 @@ The robot is not a scenario file but the Python dataclass
 ``ancflex.reproduce.robot.FlippingRobot`` (docs/robot.md); ``map_function`` sweeps any of its
 fields.  Here the saturated velocity-feedback law ``controller = "heuristic"`` over its ``gain``
 [1/s] and the designed law over its placed ``growth_rate`` [1/s], each run recording the
-first landing time and how far the robot got.  Run (about a minute per run per core):
+first landing time and how far the robot got.  Run (each run is one full robot simulation;
+``--t-end 0.05 --scheduler serial`` checks the set-up in seconds):
 
     python examples/sweep_robot.py [--t-end 6] [--out robot_sweep]
 
