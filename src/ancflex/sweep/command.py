@@ -78,7 +78,8 @@ def sweep(scenario, overrides, vary, zipped, sample, n_samples, seed, log_keys, 
                       seed=seed, log=list(log_keys) or None, overrides=list(overrides),
                       out=out, scheduler=scheduler, n_workers=n_workers, resume=resume,
                       retry_failed=retry_failed, progress=progress,
-                      results=False if no_results else None, summary_format=fmt)
+                      results=False if no_results else None, summary_format=fmt,
+                      echo=lambda m: click.echo(m, err=True))
     counts = df["status"].value_counts().to_dict()
     click.echo(f"{len(df)} runs in {time.perf_counter() - t0:.3g} s: "
                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))

@@ -267,7 +267,7 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
           log: list | None = None, probes: list[dict] | None = None, overrides=None,
           out=None, scheduler=None, n_workers: int | None = None, resume: bool = False,
           retry_failed: bool = False, progress: bool | None = None, results: bool | None = None,
-          summary_format: str = "auto"):
+          summary_format: str = "auto", echo=None):
     """Run a parameter sweep of a scenario and return its summary table (pandas DataFrame).
 
     Parameters
@@ -301,6 +301,8 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
     results : bool
         Write every run's ``results.h5`` (default: ``[sweep] results``, true).
     summary_format : 'auto' | 'parquet' | 'csv'
+    echo : callable, optional
+        Called with one line about the cluster (workers, dashboard address) and the runs.
 
     Returns
     -------
@@ -419,6 +421,11 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
     try:
         if tasks:
             ex = _Serial() if scheduler == "serial" else _Dask(scheduler, n_workers)
+            if echo is not None:
+                where = "this process" if isinstance(ex, _Serial) else (
+                    f"{len(ex.client.scheduler_info(n_workers=-1)['workers'])} Dask workers at "
+                    f"{ex.client.scheduler.address} (dashboard {ex.client.dashboard_link})")
+                echo(f"{len(tasks)} of {len(params)} runs to do, on {where}")
             try:
                 ex.run(tasks, on_row)
             finally:
