@@ -151,32 +151,34 @@ def test_resume_skips_finished_runs(client, tiny, tmp_path):
                       zip={"materials.steel.E": [1e7, 5e7, 3e7, 4e7]}, out=out, progress=False)
 
 
-def test_killed_worker_run_is_retried(tiny, tmp_path):
-    """Kill one worker process while both are running: its run is redone elsewhere."""
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=50) as cluster, Client(cluster) as c:
-        c.wait_for_workers(2)
-        res = {}
+def test_killed_worker_run_is_retried(client, tiny, tmp_path):
+    """Kill one worker process while both are running: its run is redone elsewhere (the
+    nanny restarts the worker; the fixture's cluster has 2 workers again afterwards)."""
+    c = client
+    c.wait_for_workers(2)
+    res = {}
 
-        def go():
-            res["df"] = ancflex.sweep(tiny, vary={"materials.steel.E": [1e7, 2e7, 3e7]},
-                                      overrides=["dynamics.t_end=0.8"], scheduler=c,
-                                      out=tmp_path / "k", progress=False)
+    def go():
+        res["df"] = ancflex.sweep(tiny, vary={"materials.steel.E": [1e7, 2e7, 3e7]},
+                                  overrides=["dynamics.t_end=0.8"], scheduler=c,
+                                  out=tmp_path / "k", progress=False)
 
-        th = threading.Thread(target=go)
-        th.start()
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:                   # both workers busy
-            busy = [w for w, keys in c.processing().items() if keys]
-            if len(busy) == 2:
-                break
-            time.sleep(0.05)
-        time.sleep(0.1)
-        pids = c.run(os.getpid)
-        victim = pids[busy[0]]
-        os.kill(victim, signal.SIGKILL)
-        th.join(120)
-        df = res["df"]
+    th = threading.Thread(target=go)
+    th.start()
+    deadline = time.monotonic() + 30
+    busy = []
+    while time.monotonic() < deadline:                       # both workers busy
+        busy = [w for w, keys in c.processing().items() if keys]
+        if len(busy) == 2:
+            break
+        time.sleep(0.05)
+    assert len(busy) == 2
+    time.sleep(0.1)
+    pids = c.run(os.getpid)
+    victim = pids[busy[0]]
+    os.kill(victim, signal.SIGKILL)
+    th.join(120)
+    df = res["df"]
     assert (df["status"] == "ok").all(), df["message"].tolist()
     assert len(df) == 3
     # nothing had finished on the victim: every row comes from a surviving / new process
@@ -184,6 +186,7 @@ def test_killed_worker_run_is_retried(tiny, tmp_path):
     rows = [json.loads((tmp_path / "k" / f"run_{i:04d}" / "row.json").read_text())
             for i in range(3)]
     assert [r["row"]["status"] for r in rows] == ["ok"] * 3
+    c.wait_for_workers(2, timeout=60)
 
 
 def test_summary_columns_and_dtypes(tmp_path):
