@@ -422,9 +422,13 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
         if tasks:
             ex = _Serial() if scheduler == "serial" else _Dask(scheduler, n_workers)
             if echo is not None:
-                where = "this process" if isinstance(ex, _Serial) else (
-                    f"{len(ex.client.scheduler_info(n_workers=-1)['workers'])} Dask workers at "
-                    f"{ex.client.scheduler.address} (dashboard {ex.client.dashboard_link})")
+                where = "this process"
+                if not isinstance(ex, _Serial):
+                    info = ex.client.scheduler_info(n_workers=-1)
+                    where = (f"{len(info['workers'])} Dask workers at "
+                             f"{ex.client.scheduler.address}"
+                             + (f" (dashboard {ex.client.dashboard_link})"
+                                if "dashboard" in info.get("services", {}) else ""))
                 echo(f"{len(tasks)} of {len(params)} runs to do, on {where}")
             try:
                 ex.run(tasks, on_row)
