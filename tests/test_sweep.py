@@ -254,3 +254,27 @@ def test_cli_sweep_options(tiny, tmp_path):
     res = CliRunner().invoke(main, ["sweep", str(tiny), "--scheduler", "serial", "--out",
                                     str(tmp_path / "x"), "--sample", "materials.steel.E=1e7"])
     assert res.exit_code == 2 and "KEY=lo,hi" in res.output
+
+
+def test_event_probe_and_terminal_status(tmp_path):
+    p = tmp_path / "catch.toml"
+    p.write_text(TINY + """
+[[latches]]
+name = "catch"
+body = "cable"
+nodes = [2]
+engage = {when = "below", component = 1, value = -0.005, terminal = true}
+[[sweep.probes]]
+type = "event"
+name = "caught"
+event = "catch engage"
+""")
+    df = ancflex.sweep(p, vary={"materials.steel.E": [1e7, 2e7]}, scheduler="serial",
+                       out=tmp_path / "c", progress=False, results=False)
+    assert list(df["status"]) == ["terminated"] * 2
+    for _, row in df.iterrows():
+        _, sol = _one_by_one(p, [f"materials.steel.E={row['materials.steel.E']!r}"])
+        (ev,) = sol.events
+        assert row["caught"] == ev.t == row["t_final"] and row["n_events"] == 1
+        assert json.loads(row["events"]) == [["catch engage", ev.t]]
+    assert not (tmp_path / "c" / "run_0000" / "results.h5").exists()     # results = false
