@@ -251,6 +251,15 @@ def test_cli_sweep_options(tiny, tmp_path):
     np.testing.assert_allclose(df["lowest"][2:].to_numpy() - df["lowest"][:2].to_numpy(), 1.0,
                                rtol=0, atol=1e-12)
     np.testing.assert_allclose(df["t_final"], 0.01)
+    res = CliRunner().invoke(main, ["sweep", str(tiny), "--list", "--sample",
+                                    "materials.steel.E=1e6,1e8", "--log", "materials.steel.E",
+                                    "--samples", "4", "--seed", "3", "--out", str(tmp_path / "l")])
+    assert res.exit_code == 0, res.output
+    assert "4 runs" in res.output and not (tmp_path / "l").exists()
+    # a Latin hypercube: one sample in each quarter of the log range
+    E = ancflex.sweep(tiny, sample={"materials.steel.E": (1e6, 1e8)}, log=["materials.steel.E"],
+                      n_samples=4, seed=3, dry_run=True)["materials.steel.E"].to_numpy()
+    assert sorted(np.floor((np.log10(E) - 6) / 0.5).astype(int)) == [0, 1, 2, 3]
     res = CliRunner().invoke(main, ["sweep", str(tiny), "--scheduler", "serial", "--out",
                                     str(tmp_path / "x"), "--sample", "materials.steel.E=1e7"])
     assert res.exit_code == 2 and "KEY=lo,hi" in res.output

@@ -59,8 +59,9 @@ def _values(text: str, opt: str) -> tuple[str, list]:
 @click.option("--format", "fmt", type=click.Choice(["auto", "parquet", "csv"]), default="auto",
               help="Summary table format (auto: Parquet when pyarrow is installed).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar over runs.")
+@click.option("--list", "dry_run", is_flag=True, help="Print the runs' parameters; run nothing.")
 def sweep(scenario, overrides, vary, zipped, sample, n_samples, seed, log_keys, out, scheduler,
-          n_workers, resume, retry_failed, no_results, fmt, progress) -> None:
+          n_workers, resume, retry_failed, no_results, fmt, progress, dry_run) -> None:
     """Run SCENARIO many times ([sweep] table and options) on Dask; one summary table."""
     import time
 
@@ -79,7 +80,11 @@ def sweep(scenario, overrides, vary, zipped, sample, n_samples, seed, log_keys, 
                       out=out, scheduler=scheduler, n_workers=n_workers, resume=resume,
                       retry_failed=retry_failed, progress=progress,
                       results=False if no_results else None, summary_format=fmt,
-                      echo=lambda m: click.echo(m, err=True))
+                      echo=lambda m: click.echo(m, err=True), dry_run=dry_run)
+    if dry_run:
+        click.echo(df.to_string(index=False))
+        click.echo(f"{len(df)} runs")
+        return
     counts = df["status"].value_counts().to_dict()
     click.echo(f"{len(df)} runs in {time.perf_counter() - t0:.3g} s: "
                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))

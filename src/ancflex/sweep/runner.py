@@ -267,7 +267,7 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
           log: list | None = None, probes: list[dict] | None = None, overrides=None,
           out=None, scheduler=None, n_workers: int | None = None, resume: bool = False,
           retry_failed: bool = False, progress: bool | None = None, results: bool | None = None,
-          summary_format: str = "auto", echo=None):
+          summary_format: str = "auto", echo=None, dry_run: bool = False):
     """Run a parameter sweep of a scenario and return its summary table (pandas DataFrame).
 
     Parameters
@@ -303,6 +303,9 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
     summary_format : 'auto' | 'parquet' | 'csv'
     echo : callable, optional
         Called with one line about the cluster (workers, dashboard address) and the runs.
+    dry_run : bool
+        Return the runs' parameters (column ``run`` and one per key) without running or
+        writing anything.
 
     Returns
     -------
@@ -357,6 +360,10 @@ def sweep(scenario, *, vary: dict | None = None, zip: dict | None = None,
         spec.random["log"] = [canonical_key(k) for k in spec.random["log"]]
     params = spec.runs()
     keys = spec.keys()
+    if dry_run:
+        import pandas as pd
+        return pd.DataFrame([{"run": i, **{k: _param_value(p[k]) for k in keys}}
+                             for i, p in enumerate(params)], columns=["run", *keys])
     if results is None:
         results = table.get("results", True)
     out = Path(out or table.get("out") or f"{path.stem}_sweep")
