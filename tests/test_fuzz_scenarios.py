@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from ancflex.errors import AncflexError  # noqa: E402
-from ancflex.scenarios import build_run, build_system, parse_scenario_checked  # noqa: E402
+from ancflex.scenarios import build_run, build_system, parse_scenario  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 BASES = [tomllib.loads((EXAMPLES / name).read_text()) for name in
@@ -66,7 +66,7 @@ def mutated(draw):
 @given(mutated())
 def test_every_scenario_gives_a_model_or_a_clear_error(doc):
     try:
-        sc = parse_scenario_checked(doc)
+        sc = parse_scenario(doc)
         if sc.sections.get("dynamics"):
             build_run(sc)
         else:

@@ -47,6 +47,14 @@ class _Group(click.Group):
             sys.exit(EXIT_INTERNAL)
 
 
+def _with_set(fn):
+    """The shared ``--set KEY=VALUE`` option (repeatable): scenario overrides, validated like
+    the file (:mod:`ancflex.scenarios.overrides`); passed to the command as ``overrides``."""
+    return click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                        help="Override a scenario key, e.g. --set materials.soft.E=1.2e5 "
+                             "--set 'bodies[0].mesh=[4,4]' (TOML values; repeatable).")(fn)
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="ancflex")
 @click.option("--insist", is_flag=True,
@@ -67,11 +75,12 @@ def main(insist: bool = False) -> None:
 
 @main.command()
 @click.argument("scenario", type=click.Path(dir_okay=False))
-def check(scenario: str) -> None:
+@_with_set
+def check(scenario: str, overrides: tuple[str, ...] = ()) -> None:
     """Validate SCENARIO and print a summary of the model it builds."""
     from .scenarios import build_model, build_run, build_system, load_scenario
     from .scenarios.reduction import describe
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     # with a [dynamics] table, also build latches, drives, drag and their events
     if sc.sections.get("dynamics"):
         r = build_run(sc)
@@ -94,13 +103,15 @@ def check(scenario: str) -> None:
               help="Number of modes, >= 1 (default: [modal] n_modes).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Write modes.json and modes.h5 here.")
-def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) -> None:
+@_with_set
+def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None,
+          overrides: tuple[str, ...] = ()) -> None:
     """Linear modal analysis about the reference state."""
     from .scenarios import build_model, build_system, load_scenario
     from .scenarios.reduction import describe
     from .solvers import modal_analysis
     from .solvers.modal import ModalResult
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     model = build_model(sc)
     system = build_system(sc, model)
     res = modal_analysis(system, n_modes if n_modes is not None else sc.modal["n_modes"])
@@ -128,14 +139,15 @@ def modes(scenario: str, n_modes: int | None, as_json: bool, out: str | None) ->
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Directory for static.json and static.h5 (default: no files).")
-def static(scenario: str, out: str | None) -> None:
+@_with_set
+def static(scenario: str, out: str | None, overrides: tuple[str, ...] = ()) -> None:
     """Nonlinear static equilibrium (Newton with load steps)."""
     import dataclasses
 
     from .scenarios import build_model, build_system, load_scenario
     from .scenarios.reduction import describe
     from .solvers import solve_static
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides)
     model = build_model(sc)
     system = build_system(sc, model)
     res = solve_static(system, n_steps=sc.static["n_steps"], tol=sc.static["tol"])
@@ -193,9 +205,10 @@ def _clear_old_output(d: Path) -> None:
                    "when stderr is not a terminal).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False, exists=True), default=None,
               help="Continue the unfinished run in this directory from its last written step "
-                   "(the scenario is read from its results.h5).")
+                   "(the scenario and its --set overrides are read from its results.h5).")
+@_with_set
 def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: bool | None,
-        resume: str | None) -> None:
+        resume: str | None, overrides: tuple[str, ...] = ()) -> None:
     """Time integration of SCENARIO ([dynamics] table); results written as the run goes."""
     from .integrate import simulate
     from .io.export import EveryNth, Tee, VTKWriter
@@ -211,11 +224,15 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
             click.echo(f"{d / 'results.h5'} is complete (t = {prior.t[-1]:.9g} s): nothing to "
                        "resume")
             return
+        if overrides:
+            raise click.UsageError("--set does not apply with --resume: the run continues with "
+                                   "the overrides it was started with")
+        overrides = tuple(json.loads(prior.attrs.get("overrides", "[]")))
         if scenario is not None:
-            sc = load_scenario(scenario)
+            sc = load_scenario(scenario, overrides)
         elif "scenario_text" in prior.attrs:
             sc = load_scenario_text(str(prior.attrs["scenario_text"]),
-                                    prior.attrs.get("scenario", "results.h5"))
+                                    prior.attrs.get("scenario", "results.h5"), overrides)
         else:
             raise InputError(f"{d / 'results.h5'} does not store its scenario: give the "
                              "SCENARIO file too")
@@ -228,7 +245,7 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
     elif scenario is None:
         raise click.UsageError("give a SCENARIO file (or --resume DIR)")
     else:
-        sc = load_scenario(scenario)
+        sc = load_scenario(scenario, overrides)
         d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
     r = build_run(sc)
     system = r.system          # the reduced model with a [reduction] table, else r.model
@@ -263,7 +280,8 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
                f"(about {n_nominal:.0f} steps), rho_inf = {r.options['rho_inf']:g}")
     if reduced:
         click.echo(f"reduced model: {describe(system)}")
-    meta = {"scenario": str(scenario or prior.attrs.get("scenario", "")), "name": sc.name}
+    meta = {"scenario": str(scenario or prior.attrs.get("scenario", "")), "name": sc.name,
+            "overrides": json.dumps(list(overrides))}
     if reduced:
         meta["reduction"] = describe(system)
     options = dict(r.options)
@@ -370,7 +388,9 @@ def export(results: str, csv_path: str, nodes: tuple[str, ...], quantity: str) -
 
 def _register() -> None:
     from .reproduce.command import reproduce
+    from .sweep.command import sweep
     main.add_command(reproduce)
+    main.add_command(sweep)
 
 
 _register()

@@ -18,13 +18,14 @@ from .loader import (
     load_scenario,
     load_scenario_text,
     parse_scenario,
-    parse_scenario_checked,
 )
 from .reduction import build_system  # registers [reduction]
 
 __all__ = ["Run", "Scenario", "build_model", "build_run", "build_system", "load_scenario",
-           "load_scenario_text", "parse_scenario", "parse_scenario_checked"]
+           "load_scenario_text", "parse_scenario"]
+from ..sweep import spec as _sweep_spec  # noqa: F401  registers [sweep]
 from . import (
     bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
+    initial,  # noqa: F401  registers [[initial_pose]], [initial_perturbation]
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
 )

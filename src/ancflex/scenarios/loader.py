@@ -125,8 +125,11 @@ def _plate(t: Table, dim: int):
     return m, params
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every error names the TOML key."""
+def load_scenario(path: str | Path, overrides=None) -> Scenario:
+    """Read and validate a scenario file; every error names the TOML key.
+
+    ``overrides``: ``['materials.soft.E=1.2e5', 'bodies[0].mesh=[4,4]']`` or a mapping
+    ``{key: value}``, set before validation (:mod:`ancflex.scenarios.overrides`)."""
     path = Path(path)
     if not path.exists():
         raise ScenarioError("", f"scenario file '{path}' does not exist")
@@ -139,12 +142,12 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError("", f"{path} is not a UTF-8 text file (byte 0x{raw[exc.start]:02x} at "
                                 f"offset {exc.start}): a scenario is a TOML text file, saved as "
                                 f"UTF-8") from None
-    return load_scenario_text(text, path)
+    return load_scenario_text(text, path, overrides)
 
 
-def load_scenario_text(text: str, path: str | Path | None = None) -> Scenario:
+def load_scenario_text(text: str, path: str | Path | None = None, overrides=None) -> Scenario:
     """Validate a scenario given as TOML text (``path`` only names it in messages), e.g. the
-    ``scenario_text`` stored in a results file."""
+    ``scenario_text`` stored in a results file; ``overrides`` as for :func:`load_scenario`."""
     where = str(path) if path is not None else "the scenario text"
     if "\x00" in text:
         raise ScenarioError("", f"{where} contains NUL bytes: it looks like a binary file, not a "
@@ -153,19 +156,31 @@ def load_scenario_text(text: str, path: str | Path | None = None) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"{where} is not valid TOML: {exc}") from exc
-    sc = parse_scenario(data)
+    sc = parse_scenario(data, overrides)
     sc.path = Path(path) if path is not None else None
     sc.text = text
     return sc
 
 
-def parse_scenario_checked(data: dict) -> Scenario:
-    """:func:`parse_scenario` of a TOML document; the entry point for data that did not come
-    from a file (overrides, fuzzing)."""
-    return parse_scenario(data)
+def parse_scenario(data: dict, overrides=None) -> Scenario:
+    """Validate TOML ``data`` (with ``overrides`` applied first) into a :class:`Scenario`."""
+    if not overrides:
+        return _parse_scenario(data)
+    from .overrides import apply_overrides, format_key, parse_overrides
+    items = parse_overrides(overrides)
+    data = apply_overrides(data, items)
+    try:
+        return _parse_scenario(data)
+    except ScenarioError as exc:
+        keys = [format_key(p) for p, _ in items]
+        hit = [k for k in keys if exc.key and (exc.key == k or exc.key.startswith((k + ".", k + "["))
+                                               or k.startswith((exc.key + ".", exc.key + "[")))]
+        if hit:
+            exc.args = (f"{exc.args[0]} (set by the override {hit[-1]}=...)",)
+        raise
 
 
-def parse_scenario(data: dict) -> Scenario:
+def _parse_scenario(data: dict) -> Scenario:
     root = Table(data, "")
     meta = root.sub("scenario")
     name, desc = "scenario", ""
