@@ -205,7 +205,7 @@ def test_insist_builds_what_the_estimate_refuses(tmp_path, monkeypatch):
 
 def test_internal_errors_are_told_apart(tmp_path, monkeypatch):
     import ancflex.scenarios as scenarios
-    monkeypatch.setattr(scenarios, "load_scenario", lambda p: 1 / 0)
+    monkeypatch.setattr(scenarios, "load_scenario", lambda *a, **k: 1 / 0)
     res = run_cli("check", write(tmp_path, PLATE))
     assert res.exit_code == EXIT_INTERNAL and "internal error: ZeroDivisionError" in res.output
 

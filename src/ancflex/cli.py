@@ -227,6 +227,9 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
         if overrides:
             raise click.UsageError("--set does not apply with --resume: the run continues with "
                                    "the overrides it was started with")
+        if "sweep_run" in prior.attrs:
+            raise InputError(f"{d} is a run of a sweep: resume the sweep instead "
+                             "(`ancflex sweep SCENARIO --out DIR --resume`)")
         overrides = tuple(json.loads(prior.attrs.get("overrides", "[]")))
         if scenario is not None:
             sc = load_scenario(scenario, overrides)

@@ -85,7 +85,8 @@ def run_one(task: dict) -> dict:
             if d is not None:
                 d.mkdir(parents=True, exist_ok=True)
             if d is not None and task.get("results", True):
-                h5 = ResultsWriter(d / "results.h5", reduced=system if reduced else None)
+                h5 = ResultsWriter(d / "results.h5", reduced=system if reduced else None,
+                                   model=r.model)
             writer = None if h5 is None else (h5 if r.output == 1 else EveryNth(h5, r.output))
             meta = {"scenario": str(task.get("path") or ""), "name": sc.name,
                     "sweep_run": int(task["index"]),
