@@ -55,6 +55,9 @@ DEFAULT_MAX_HALVINGS = 10
 STOP_SNAP = 1e-3
 #: Relative tolerance on the initial constraint residuals before a warning is issued.
 INITIAL_CONSISTENCY_TOL = 1e-8
+#: ``simulate`` advances compiled integrators in chunks of about this many doubles per
+#: recorded array (at least 16, at most 1000 steps).
+CHUNK_DOUBLES = 200_000
 
 STATUS_MESSAGES = {
     0: "The integration reached the end of the time span.",
@@ -539,6 +542,25 @@ class _Recorder:
         self.h.append(st.h)
         return e
 
+    def add_block(self, blk) -> np.ndarray:
+        """Rows of a compiled chunk (``GeneralizedAlpha.advance``); returns the energies."""
+        if blk.energy is not None:
+            e = blk.energy
+        elif self.energy_fn is not None:
+            e = np.array([float(self.energy_fn(q, v)) for q, v in zip(blk.q, blk.v)])
+        else:
+            e = np.full(len(blk), np.nan)
+        self.t.extend(blk.t.tolist())
+        self.q.extend(blk.q)
+        self.v.extend(blk.v)
+        self.a.extend(blk.a)
+        self.lam.extend(blk.lam)
+        self.c.extend(blk.constraint_residual.tolist())
+        self.cv.extend(blk.velocity_constraint_residual.tolist())
+        self.e.extend(e.tolist())
+        self.h.extend([blk.h] * len(blk))
+        return e
+
 
 def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
              method: str | type[Integrator] = "generalized-alpha",
@@ -635,9 +657,26 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
                        bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} s [{elapsed}<{remaining}]")
         status = None
         n_fired = 0
+        # compiled chunks of ordinary steps (GeneralizedAlpha.advance) when nothing needs
+        # to see every step in Python; rows of about CHUNK_DOUBLES doubles per array
+        advance = getattr(integ, "advance", None) if callback is None else None
+        chunk = int(min(1000, max(16, CHUNK_DOUBLES // max(integ.ndof, 1))))
         try:
             while integ.status == "running":
                 t_prev = integ.t
+                blk = advance(chunk) if advance is not None else None
+                if blk is not None:
+                    e = rec.add_block(blk)
+                    if writer is not None:
+                        for i in range(len(blk)):
+                            writer.append(blk.t[i], blk.q[i], blk.v[i], blk.a[i], blk.lam[i],
+                                          constraint_residual=blk.constraint_residual[i],
+                                          velocity_constraint_residual=(
+                                              blk.velocity_constraint_residual[i]),
+                                          energy=e[i], h=blk.h, n_newton=int(blk.n_newton[i]))
+                    if bar is not None:
+                        bar.update(integ.t - t_prev)
+                    continue
                 msg = integ.step()
                 if msg is not None:
                     break

@@ -82,6 +82,7 @@ multibody dynamics", Multibody Syst. Dyn. 19 (2008) 3-20.
 """
 from __future__ import annotations
 
+import logging
 import warnings
 
 import numpy as np
@@ -94,6 +95,8 @@ from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weight
 
 #: Default spectral radius at infinity (mild high-frequency damping).
 DEFAULT_RHO_INF = 0.8
+
+log = logging.getLogger(__name__)
 
 
 def chung_hulbert_parameters(rho_inf: float) -> tuple[float, float, float, float]:
@@ -123,6 +126,13 @@ class GeneralizedAlpha(Integrator):
         Spectral radius at infinity.
     start : {'perturbed', 'consistent'}
         Starting value of the pseudo-acceleration (see the module docstring).
+    compiled : {'auto', True, False}
+        Run the Newton iteration in compiled code (:mod:`ancflex.integrate._compiled`, same
+        algorithm and tolerances) when the system has a compiled description: 'auto' (default)
+        uses it when available and falls back to this Python code otherwise (the reason is
+        logged at debug level); ``True`` raises ``InputError`` when it is not available;
+        ``False`` always runs the Python code.  :meth:`advance` takes chunks of steps in
+        compiled code (used by :func:`~ancflex.integrate.simulate`).
 
     Examples
     --------
@@ -135,7 +145,7 @@ class GeneralizedAlpha(Integrator):
     order = 2
 
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
-                 start: str = "perturbed", **options):
+                 start: str = "perturbed", compiled: bool | str = "auto", **options):
         self.rho_inf = float(rho_inf)
         self.alpha_m, self.alpha_f, self.beta, self.gamma = chung_hulbert_parameters(rho_inf)
         if start not in ("perturbed", "consistent"):
@@ -145,7 +155,15 @@ class GeneralizedAlpha(Integrator):
         self._lin_key = None      # (h, m, active-set version) it was built for
         self._active_version = 0  # bumped at every restart (the active set may change)
         self._linear_constraints = None  # finite-difference detection, per active set
+        if compiled not in ("auto", True, False):
+            raise InputError(f"compiled must be 'auto', True or False, got {compiled!r}")
+        self._crt = None          # compiled runtime (ancflex.integrate._compiled)
+        self._pending_failure = None
         super().__init__(system, t0, t_bound, h, **options)
+        self.compiled_reason = ""
+        if compiled is not False:
+            from . import _compiled_hooks
+            _compiled_hooks.setup(self, required=compiled is True)
         if (self.rho_inf == 1.0 and system.n_constraints() > 0
                 and not getattr(system, "linear_constraints", False)):
             warnings.warn(
@@ -185,6 +203,9 @@ class GeneralizedAlpha(Integrator):
         self._active_version += 1
         self._lin = None
         self._linear_constraints = None
+        if self._crt is not None:
+            from . import _compiled_hooks
+            _compiled_hooks.restart(self)
         # after an event the motion is not smooth (a latch, a new drive segment): the
         # perturbed start would extrapolate across the jump; restart consistently
         new = self._start_state(state.t, state.q, state.v, perturbed=False)
@@ -193,6 +214,15 @@ class GeneralizedAlpha(Integrator):
 
     # ------------------------------------------------------------------ one step
     def _attempt(self, st: State, h: float) -> State:
+        if self._crt is not None:
+            pf = self._pending_failure
+            if pf is not None:
+                self._pending_failure = None
+                if pf[0] is st and pf[1] == h:   # this attempt already failed in a chunk
+                    raise pf[2]
+            if self._crt.active:
+                from . import _compiled_hooks
+                return _compiled_hooks.attempt(self, st, h)
         if self.newton == "modified":
             try:
                 return self._newton(st, h, reuse=True)
@@ -358,6 +388,24 @@ class GeneralizedAlpha(Integrator):
                   + np.asarray(sysm.constraint_time_derivative(t1, q), dtype=float))
             new.velocity_constraint_residual = float(np.max(np.abs(cv)))
         return new
+
+    def advance(self, max_steps: int):
+        """Take up to ``max_steps`` ordinary steps (nominal step, no stop time reached) in
+        compiled code; state events are checked after the chunk and a crossing step is left
+        to :meth:`step` (which locates the event).  Returns a
+        :class:`~ancflex.integrate._compiled_hooks.Chunk` of the accepted steps, or ``None``
+        when nothing was done (no compiled path, or the next step is not ordinary): then
+        call :meth:`step`."""
+        if self._crt is None or not self._crt.active:
+            return None
+        from . import _compiled_hooks
+        return _compiled_hooks.advance(self, max_steps)
+
+    @property
+    def stats(self) -> dict:
+        out = super().stats
+        out["compiled"] = self._crt is not None and self._crt.active
+        return out
 
     def _same_key(self, key) -> bool:
         """The factorisation fits ``key``: same active set, same step up to 1e-9 relative

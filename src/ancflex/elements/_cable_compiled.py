@@ -1,0 +1,168 @@
+"""Compiled (numba) cable kernels for the compiled integrator path (``ancflex.integrate._compiled``).
+
+The same Green-Lagrange axial energy as :class:`~ancflex.elements.cable.Cable` (pointwise or
+element-mean strain), evaluated element by element straight into the global force vector and
+the banded iteration matrix, without temporary arrays.  The constant bending part ``K_c`` is
+not here: it is one of the constant matrices of the compiled system.
+
+Band storage (used throughout the compiled path): ``Ab[i, bw + j - i] = A[i, j]`` for
+``|i - j| <= bw``, shape ``(n, 2 bw + 1)``.
+
+Data of all cable groups of a model, stacked over elements (:func:`cable_arrays`):
+
+* ``dofs`` (nel, 4 dim): global coordinate of element entry ``(a, i)`` at ``a * dim + i``,
+* ``Hx`` (nel, ng, 4): shape-function derivatives at the Gauss points,
+* ``cw`` (nel, ng) ``EA L w_g``; ``c0`` (nel, ng) ``r0_x . r0_x``; ``wq`` (ng,) the weights,
+* ``EAL`` (nel,) ``EA L``; ``mean`` (nel,) 1 for the element-mean strain.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def cable_arrays(groups, model) -> tuple | None:
+    """Stacked kernel data of the cable ``groups`` of ``model`` (see module docstring);
+    ``None`` when they cannot be stacked (different quadratures)."""
+    d = model.dim
+    if not groups:
+        return empty_cable_arrays(d)
+    ngs = {g.family.quadrature for g in groups}
+    if len(ngs) != 1:
+        return None
+    out = {k: [] for k in ("dofs", "Hx", "cw", "c0", "EAL", "mean")}
+    wq = None
+    for g in groups:
+        fam = g.family
+        conn = np.asarray(g.scalar_conn, dtype=np.int64)
+        out["dofs"].append((conn[:, :, None] * d + np.arange(d)).reshape(conn.shape[0], 4 * d))
+        out["Hx"].append(fam._Hx)
+        out["cw"].append(fam._cw)
+        out["c0"].append(fam._c0)
+        out["EAL"].append(fam.EA * fam.L)
+        out["mean"].append(np.full(fam.nel, 1 if fam.mean_axial_strain else 0, dtype=np.int64))
+        wq = fam._w
+    return (np.ascontiguousarray(np.concatenate(out["dofs"]), dtype=np.int64),
+            np.ascontiguousarray(np.concatenate(out["Hx"]), dtype=np.float64),
+            np.ascontiguousarray(np.concatenate(out["cw"]), dtype=np.float64),
+            np.ascontiguousarray(np.concatenate(out["c0"]), dtype=np.float64),
+            np.ascontiguousarray(wq, dtype=np.float64),
+            np.ascontiguousarray(np.concatenate(out["EAL"]), dtype=np.float64),
+            np.ascontiguousarray(np.concatenate(out["mean"]), dtype=np.int64),
+            int(d))
+
+
+def empty_cable_arrays(d: int) -> tuple:
+    return (np.zeros((0, 4 * d), dtype=np.int64), np.zeros((0, 1, 4)), np.zeros((0, 1)),
+            np.zeros((0, 1)), np.zeros(1), np.zeros(0), np.zeros(0, dtype=np.int64), int(d))
+
+
+@njit(cache=True)
+def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
+    """Add ``Q_nl(q)`` to ``F`` and, when ``want_k``, ``scale * K_t(q)`` to the band ``Ab``."""
+    dofs, Hx, cw, c0, wq, EAL, mean, d = cab
+    nel = dofs.shape[0]
+    ng = Hx.shape[1]
+    nd = 4 * d
+    X = np.empty((4, d))
+    rx = np.empty(d)
+    Qe = np.empty(nd)
+    Ke = np.empty((nd, nd))
+    g = np.empty(nd)
+    G = np.empty((4, 4))
+    for e in range(nel):
+        for a in range(4):
+            for i in range(d):
+                X[a, i] = q[dofs[e, a * d + i]]
+        Qe[:] = 0.0
+        if want_k:
+            Ke[:, :] = 0.0
+        if mean[e] == 0:
+            for p in range(ng):
+                rr = 0.0
+                for i in range(d):
+                    s_ = 0.0
+                    for a in range(4):
+                        s_ += Hx[e, p, a] * X[a, i]
+                    rx[i] = s_
+                    rr += s_ * s_
+                eps = 0.5 * (rr - c0[e, p])
+                sp_ = cw[e, p] * eps
+                for a in range(4):
+                    ha = Hx[e, p, a]
+                    for i in range(d):
+                        Qe[a * d + i] += ha * sp_ * rx[i]
+                if want_k:
+                    c = cw[e, p]
+                    for a in range(4):
+                        ha = Hx[e, p, a]
+                        for i in range(d):
+                            va = ha * rx[i]
+                            for b in range(4):
+                                hb = Hx[e, p, b]
+                                for j in range(d):
+                                    Ke[a * d + i, b * d + j] += c * va * hb * rx[j]
+                                Ke[a * d + i, b * d + i] += sp_ * ha * hb
+        else:
+            em = 0.0
+            g[:] = 0.0
+            G[:, :] = 0.0
+            for p in range(ng):
+                rr = 0.0
+                for i in range(d):
+                    s_ = 0.0
+                    for a in range(4):
+                        s_ += Hx[e, p, a] * X[a, i]
+                    rx[i] = s_
+                    rr += s_ * s_
+                em += wq[p] * 0.5 * (rr - c0[e, p])
+                for a in range(4):
+                    for i in range(d):
+                        g[a * d + i] += wq[p] * Hx[e, p, a] * rx[i]
+                    for b in range(4):
+                        G[a, b] += wq[p] * Hx[e, p, a] * Hx[e, p, b]
+            c = EAL[e]
+            for k in range(nd):
+                Qe[k] = c * em * g[k]
+            if want_k:
+                for k in range(nd):
+                    for l_ in range(nd):
+                        Ke[k, l_] = c * g[k] * g[l_]
+                for a in range(4):
+                    for b in range(4):
+                        for i in range(d):
+                            Ke[a * d + i, b * d + i] += c * em * G[a, b]
+        for k in range(nd):
+            F[dofs[e, k]] += Qe[k]
+        if want_k:
+            for k in range(nd):
+                gk = dofs[e, k]
+                for l_ in range(nd):
+                    gl = dofs[e, l_]
+                    Ab[gk, bw + gl - gk] += scale * Ke[k, l_]
+
+
+@njit(cache=True)
+def cable_energy(q, cab):
+    """Green-Lagrange axial energy of all stacked cable elements."""
+    dofs, Hx, cw, c0, wq, EAL, mean, d = cab
+    nel = dofs.shape[0]
+    ng = Hx.shape[1]
+    U = 0.0
+    for e in range(nel):
+        em = 0.0
+        for p in range(ng):
+            rr = 0.0
+            for i in range(d):
+                s_ = 0.0
+                for a in range(4):
+                    s_ += Hx[e, p, a] * q[dofs[e, a * d + i]]
+                rr += s_ * s_
+            eps = 0.5 * (rr - c0[e, p])
+            if mean[e] == 0:
+                U += 0.5 * cw[e, p] * eps * eps
+            else:
+                em += wq[p] * eps
+        if mean[e] != 0:
+            U += 0.5 * EAL[e] * em * em
+    return U

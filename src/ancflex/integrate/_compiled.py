@@ -1,0 +1,708 @@
+"""The compiled path of the generalized-alpha integrator (numba, cached on disk).
+
+The Python integrator (:mod:`ancflex.integrate.generalized_alpha`) pays a few tens of
+microseconds of interpreter time per Newton iteration; for small and reduced systems that is
+nearly all of the cost.  This module runs the *same algorithm* -- predictor, Bottasso-scaled
+Newton iteration, convergence test, modified-Newton refresh rules, divergence checks, the
+same tolerances -- in compiled code, on a **compiled description** of the system:
+
+* constant matrices ``M`` and ``K_c`` in band storage (``Ab[i, bw + j - i] = A[i, j]``; a
+  dense matrix is a band with ``bw = n - 1``), Rayleigh damping ``D = alpha M + beta K_c``;
+* the internal force ``K_c (q - q_ref) - k_shift + Q_nl(q)`` with ``Q_nl`` from compiled
+  element kernels (:mod:`ancflex.elements._cable_compiled`) or the reduced cubic tensors
+  (:mod:`ancflex.reduction._tensors_compiled`);
+* external force ``f_0 + sum_k amp_k(t) F_k`` (gravity, dead loads; amplitudes evaluated in
+  Python at the step times);
+* coordinate constraints ``q[c_j] = x_j(t)`` (pins, clamps, latches, drives; a drive's
+  ``x(t)`` and ``x'(t)`` are evaluated in Python at the step times).  The iteration matrix
+  ``[[A, E], [E^T, 0]]`` with selection rows ``E^T`` is solved by eliminating the
+  constrained coordinates (``dq_c = -C``, ``A_ff dq_f = -s r_f - A_fc dq_c``, ``dmu = -s r_c
+  - (A dq)_c``), with a banded LU of ``A_ff``: the same solution as the saddle-point LU.
+
+:func:`describe` builds the description of a :class:`~ancflex.model.Model` (cable elements,
+point masses, gravity, dead loads, Rayleigh damping) or of a
+:class:`~ancflex.reduction.craig_bampton.ReducedModel` with precomputed tensors, or takes the
+system's own ``compiled_description()``; anything else (other element families, follower
+loads, drag, contact, general or nonlinear constraints, subclasses) is reported as the reason
+why the integrator keeps the Python path.  The constraint part is rebuilt at every restart
+(latches change the active set), so one run may switch between the paths.
+
+The integrator uses it in two ways: every step attempt (also the short trial steps of event
+location and the steps after a step-size reduction) calls :func:`attempt`, and the driver
+:func:`ancflex.integrate.simulate` advances in chunks of ordinary steps with
+:func:`run_chunk` (``GeneralizedAlpha.advance``), checking state events and writing output
+between chunks.  Both call the same compiled step, so the results do not depend on the
+chunking.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from ..elements._cable_compiled import (
+    cable_arrays,
+    cable_energy,
+    cable_force_tangent,
+    empty_cable_arrays,
+)
+from ..reduction._tensors_compiled import (
+    empty_tensor_arrays,
+    tensor_arrays,
+    tensor_energy,
+    tensor_force_tangent,
+)
+
+log = logging.getLogger(__name__)
+
+#: The compiled path is used when the banded LU costs at most this many multiply-adds
+#: (``n bw^2``); larger systems keep the Python path (sparse LU).
+MAX_BAND_WORK = 2.0e8
+
+# status codes of the compiled Newton iteration
+OK, MAXITER, NONFINITE_INC, DIVERGING, NONFINITE_VAL, SINGULAR = 0, 1, 2, 3, 4, 5
+
+
+# =============================================================================== description
+@dataclass
+class CompiledSystem:
+    """Constant arrays of a system for the compiled path (see the module docstring).
+
+    ``sysd`` is the tuple handed to the compiled code: ``(Mb, Kcb, qref, kshift, f0, Fvar,
+    eref, Fpot, ray)``; ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
+    returning the active-set description (:class:`CompiledConstraints` or a reason string).
+    """
+
+    n: int
+    bw: int
+    sysd: tuple
+    cab: tuple
+    ten: tuple
+    amplitudes: list            # callables amp_k(t) for the rows of Fvar
+    constraints: object         # callable () -> CompiledConstraints | str
+    has_energy: bool = True
+    name: str = ""
+
+
+@dataclass
+class CompiledConstraints:
+    """Active coordinate constraints ``q[cd] = x(t)``: ``targets(t) -> (x, x')``."""
+
+    cd: np.ndarray
+    targets: object             # callable t -> (x, xdot), each (m,)
+    constant: bool              # targets do not depend on t
+
+
+def _band_of(A, n: int, bw: int) -> np.ndarray:
+    Ab = np.zeros((n, 2 * bw + 1))
+    if sp.issparse(A):
+        C = sp.coo_array(A)
+        np.add.at(Ab, (C.row, bw + C.col - C.row), C.data)
+    else:
+        A = np.asarray(A, dtype=float)
+        i, j = np.nonzero(A)
+        Ab[i, bw + j - i] = A[i, j]
+    return Ab
+
+
+def _bandwidth(*mats) -> int:
+    bw = 0
+    for A in mats:
+        if A is None:
+            continue
+        if sp.issparse(A):
+            C = sp.coo_array(A)
+            if C.nnz:
+                bw = max(bw, int(np.max(np.abs(C.row - C.col))))
+        else:
+            i, j = np.nonzero(np.asarray(A))
+            if i.size:
+                bw = max(bw, int(np.max(np.abs(i - j))))
+    return bw
+
+
+def _coordinate_constraints(model, dof_map=None, jac=None):
+    """Constraint description of ``model``'s active set (or a reason string).
+
+    ``dof_map`` maps full coordinates to the system's (reduced) ones; ``jac()`` the system's
+    constraint Jacobian, checked to be selection rows."""
+    from ..constraints.base import CoordinateConstraint
+    act = model.active_constraints()
+    parts, consts = [], []
+    for c in act:
+        if not isinstance(c, CoordinateConstraint):
+            return f"constraint '{c.name}' ({type(c).__name__}) is not a coordinate constraint"
+        for meth in ("residual", "jacobian", "time_derivative", "_target"):
+            if getattr(type(c), meth) is not getattr(CoordinateConstraint, meth):
+                return f"constraint '{c.name}' ({type(c).__name__}) overrides {meth}"
+        d = c.dofs()
+        if dof_map is not None:
+            try:
+                d = dof_map(d)
+            except Exception as exc:  # interior coordinates of a reduced model
+                return f"constraint '{c.name}': {exc}"
+        parts.append(np.asarray(d, dtype=np.int64))
+        consts.append(c)
+    cd = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+    if np.unique(cd).size != cd.size:
+        return "two active constraints hold the same coordinate"
+    if jac is not None and cd.size:
+        J = sp.csr_array(jac())
+        ok = (J.shape[0] == cd.size and np.all(np.diff(J.indptr) == 1)
+              and np.array_equal(J.indices, cd) and np.all(J.data == 1.0))
+        if not ok:
+            return "the constraint Jacobian is not made of selection rows"
+    constant = all(c.motion is None for c in consts)
+
+    def targets(t):
+        xs, vs = [], []
+        for c in consts:
+            x, v, _ = c._target(t)
+            xs.append(np.asarray(x, dtype=float).reshape(-1))
+            vs.append(np.asarray(v, dtype=float).reshape(-1))
+        if not xs:
+            return np.zeros(0), np.zeros(0)
+        return np.concatenate(xs), np.concatenate(vs)
+
+    return CompiledConstraints(cd, targets, constant)
+
+
+def _model_parts(model):
+    """Checks shared by full and reduced models: cable groups, dead loads, no extra forces."""
+    from ..elements.cable import Cable
+    from ..elements.rigid import RigidBody
+    from ..loads import Load
+    cables = []
+    for gi, g in enumerate(model.groups):
+        t = type(g.family)
+        if t is Cable:
+            cables.append(g)
+        elif t is RigidBody:
+            continue
+        else:
+            return f"element group {gi} ({t.__name__}) has no compiled kernel"
+    for ld in model.loads:
+        if type(ld) is not Load:
+            return f"load '{ld.name}' ({type(ld).__name__}) is not a dead load"
+    if model.extra_forces:
+        return f"extra force {type(model.extra_forces[0]).__name__} has no compiled form"
+    return cables
+
+
+def _describe_model(model) -> CompiledSystem | str:
+    from ..model import Model
+    if type(model) is not Model:
+        return f"{type(model).__name__} is not ancflex.model.Model"
+    model.finalize()
+    parts = _model_parts(model)
+    if isinstance(parts, str):
+        return parts
+    cab = cable_arrays(parts, model)
+    if cab is None:
+        return "cable groups with different quadratures"
+    n = model.ndof
+    M, Kc = model.mass(), model.constant_stiffness()
+    bw = _bandwidth(M, Kc)
+    if parts:
+        dofs = cab[0]
+        bw = max(bw, int(np.max(dofs.max(axis=1) - dofs.min(axis=1))))
+    if n * bw * bw > MAX_BAND_WORK:
+        return f"bandwidth {bw} too large for the banded LU ({n} coordinates)"
+    f0 = np.array(model._gravity_force, dtype=float)
+    Fvar = np.array([ld.F for ld in model.loads], dtype=float).reshape(len(model.loads), n)
+    Fpot = f0 + Fvar.sum(axis=0)
+    a, b = model.rayleigh
+    sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.array(model.q_ref, dtype=float),
+            np.zeros(n), f0, np.ascontiguousarray(Fvar), np.array(model.q_ref, dtype=float),
+            Fpot, np.array([float(a), float(b)]))
+    return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=cab, ten=empty_tensor_arrays(model.dim),
+                          amplitudes=[ld.amplitude for ld in model.loads],
+                          constraints=lambda: _coordinate_constraints(model),
+                          name=f"model with {n} coordinates, {len(parts)} cable group(s)")
+
+
+def _describe_reduced(red) -> CompiledSystem | str:
+    from ..reduction.craig_bampton import ReducedModel
+    from ..reduction.tensors import ReducedTensorForce
+    if type(red) is not ReducedModel:
+        return f"{type(red).__name__} is not ancflex.reduction.ReducedModel"
+    if type(red.nonlinear) is not ReducedTensorForce:
+        return ("the reduced model evaluates its nonlinear force in full coordinates "
+                "(call precompute_tensors() for the compiled path)")
+    model = red.model
+    parts = _model_parts(model)
+    if isinstance(parts, str):
+        return parts
+    ten = tensor_arrays(red.nonlinear)
+    if ten is None:
+        return "reduced tensors with groups evaluated in full coordinates"
+    n = red.ndof
+    bw = n - 1
+    if n * bw * bw > MAX_BAND_WORK:
+        return f"{n} reduced coordinates: too many for the dense compiled path"
+    M = red.mass()
+    Kc = red.constant_stiffness()
+    f0 = red.project_vector(model._gravity_force)
+    Fvar = np.array([red.project_vector(ld.F) for ld in model.loads],
+                    dtype=float).reshape(len(model.loads), n)
+    Fpot = f0 + Fvar.sum(axis=0)
+    a, b = model.rayleigh
+    sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
+            f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
+            np.array([float(a), float(b)]))
+
+    def cons():
+        return _coordinate_constraints(model, red.reduced_dofs,
+                                       lambda: red.constraint_jacobian(0.0, red.e_ref))
+
+    return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=empty_cable_arrays(model.dim), ten=ten,
+                          amplitudes=[ld.amplitude for ld in model.loads], constraints=cons,
+                          name=f"reduced model with {n} coordinates")
+
+
+def describe(system) -> CompiledSystem | str:
+    """The compiled description of ``system``, or the reason why there is none."""
+    fn = getattr(system, "compiled_description", None)
+    if fn is not None:
+        return fn()
+    from ..model import Model
+    from ..reduction.craig_bampton import ReducedModel
+    if isinstance(system, ReducedModel):
+        return _describe_reduced(system)
+    if isinstance(system, Model):
+        return _describe_model(system)
+    return f"{type(system).__name__} offers no compiled description"
+
+
+# =============================================================================== band algebra
+@njit(cache=True)
+def _band_matvec(Ab, bw, x, y, alpha):
+    """``y += alpha * A x``."""
+    n = x.size
+    for i in range(n):
+        s = 0.0
+        j0 = max(0, i - bw)
+        j1 = min(n, i + bw + 1)
+        for j in range(j0, j1):
+            s += Ab[i, bw + j - i] * x[j]
+        y[i] += alpha * s
+
+
+@njit(cache=True)
+def _band_dot(Ab, bw, x, z):
+    """``z^T A x``."""
+    n = x.size
+    tot = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(max(0, i - bw), min(n, i + bw + 1)):
+            s += Ab[i, bw + j - i] * x[j]
+        tot += z[i] * s
+    return tot
+
+
+@njit(cache=True)
+def _band_lu(L, bw):
+    """In-place LU without pivoting of a band matrix; returns ``min|pivot| / max|pivot|``."""
+    n = L.shape[0]
+    pmin = np.inf
+    pmax = 0.0
+    for k in range(n):
+        piv = L[k, bw]
+        ap = abs(piv)
+        pmin = min(pmin, ap)
+        pmax = max(pmax, ap)
+        if piv == 0.0:
+            return 0.0
+        i1 = min(n, k + bw + 1)
+        for i in range(k + 1, i1):
+            lik = L[i, bw + k - i]
+            if lik == 0.0:
+                continue
+            lik /= piv
+            L[i, bw + k - i] = lik
+            for j in range(k + 1, i1):
+                L[i, bw + j - i] -= lik * L[k, bw + j - k]
+    if n == 0:
+        return 1.0
+    return pmin / pmax if pmax > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _band_solve(L, bw, b):
+    n = b.size
+    for i in range(n):
+        s = b[i]
+        for k in range(max(0, i - bw), i):
+            s -= L[i, bw + k - i] * b[k]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, min(n, i + bw + 1)):
+            s -= L[i, bw + j - i] * b[j]
+        b[i] = s / L[i, bw]
+
+
+# =============================================================================== the system
+@njit(cache=True)
+def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k):
+    """``F = K_c (q - q_ref) - k_shift + Q_nl(q)``; with ``want_k`` add ``scale * (K_c + K_t)``."""
+    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    n = q.size
+    dq = q - qref
+    for i in range(n):
+        F[i] = -kshift[i]
+    _band_matvec(Kcb, bw, dq, F, 1.0)
+    if want_k:
+        for i in range(n):
+            for k in range(2 * bw + 1):
+                Ab[i, k] += scale * Kcb[i, k]
+    cable_force_tangent(q, cab, F, Ab, bw, scale, want_k)
+    tensor_force_tangent(q, ten, F, Ab, bw, scale, want_k)
+
+
+@njit(cache=True)
+def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy):
+    """Total generalized force ``f = f_0 + sum amp_k F_k - f_int(q) - D v``."""
+    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    n = q.size
+    _internal(q, sysd, cab, ten, bw, work, dummy, 0.0, False)
+    for i in range(n):
+        f[i] = f0[i] - work[i]
+    for k in range(Fvar.shape[0]):
+        a = amp[k]
+        for i in range(n):
+            f[i] += a * Fvar[k, i]
+    if ray[0] != 0.0:
+        _band_matvec(Mb, bw, v, f, -ray[0])
+    if ray[1] != 0.0:
+        _band_matvec(Kcb, bw, v, f, -ray[1])
+
+
+@njit(cache=True)
+def energy(q, v, sysd, cab, ten, bw):
+    """Kinetic + elastic + potential energy of dead loads (as ``Model.energy``)."""
+    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    d = q - eref
+    U = 0.5 * _band_dot(Mb, bw, v, v) + 0.5 * _band_dot(Kcb, bw, d, d)
+    U += cable_energy(q, cab) + tensor_energy(q, ten)
+    for i in range(q.size):
+        U -= Fpot[i] * d[i]
+    return U
+
+
+@njit(cache=True)
+def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
+    """Iteration matrix ``A = M + s (K_c + K_t) + s gv D`` (band), its LU on the free
+    coordinates, and the scaling diagonal; returns the pivot ratio."""
+    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    n = q.size
+    w = 2 * bw + 1
+    cm = 1.0 + s * gv * ray[0]
+    ck = s * gv * ray[1]
+    for i in range(n):
+        for k in range(w):
+            A[i, k] = cm * Mb[i, k] + ck * Kcb[i, k]
+    _internal(q, sysd, cab, ten, bw, work, A, s, True)
+    dmax = 0.0
+    for i in range(n):
+        diagA[i] = abs(A[i, bw])
+        dmax = max(dmax, diagA[i])
+    for i in range(n):
+        if diagA[i] <= 1e-14 * dmax:
+            diagA[i] = dmax if dmax > 0.0 else 1.0
+    nf = free.size
+    for ii in range(nf):
+        i = free[ii]
+        for k in range(w):
+            LU[ii, k] = 0.0
+        for jj in range(max(0, ii - bw), min(nf, ii + bw + 1)):
+            j = free[jj]
+            if abs(j - i) <= bw:
+                LU[ii, bw + jj - ii] = A[i, bw + j - i]
+    return _band_lu(LU, bw)
+
+
+@njit(cache=True)
+def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten, bw, cd,
+            free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc, out_lam, info):
+    """One Newton iteration of ``GeneralizedAlpha._newton`` (same algorithm and tests).
+
+    ``fac = [valid, h_key, fresh]``, ``cnt = [n_force, n_jac, n_factorizations, n_newton]``,
+    ``info = [t1, inc, res, max|r|, k, max|C|, max|C_q v + C_t|, pivot ratio]``.
+    """
+    Mb = sysd[0]
+    am, af, beta, gamma = prm[0], prm[1], prm[2], prm[3]
+    rtol, atol = prm[4], prm[5]
+    maxiter = int(prm[6])
+    res_only, ref_rate, ref_iter, div_rate = prm[7], prm[8], int(prm[9]), prm[10]
+    n = q0.size
+    m = cd.size
+    t1 = t0 + h
+    info[0] = t1
+    bh2 = beta * h * h
+    ca = (1.0 - am) / (1.0 - af)
+    q_t = q0 + h * v0 + h * h * (0.5 - beta) * acc0
+    v_t = v0 + h * (1.0 - gamma) * acc0
+    a_t = (am * acc0 - af * a0) / (1.0 - af)
+    acc = (a0 - am * acc0) / (1.0 - am)
+    q = q_t + bh2 * acc
+    lam = lam0.copy()
+    s = bh2 / ca
+    gv = gamma / (beta * h)
+    if (not reuse) or fac[0] == 0.0 or abs(fac[1] - h) > 1e-9 * h:
+        fac[0] = 0.0
+    fac[2] = 0.0
+    inc = np.inf
+    inc_prev = -1.0           # -1: None
+    f = np.empty(n)
+    work = np.empty(n)
+    r = np.empty(n)
+    c = np.empty(m)
+    dq = np.empty(n)
+    Adq = np.empty(n)
+    xf = np.empty(free.size)
+    dmu = np.empty(m)
+    w = np.empty(n)
+    v = v_t.copy()
+    a = a_t.copy()
+    status = OK
+    k = 0
+    res = np.inf
+    while True:
+        for i in range(n):
+            acc[i] = (q[i] - q_t[i]) / bh2
+            v[i] = v_t[i] + (gamma * h) * acc[i]
+            a[i] = a_t[i] + ca * acc[i]
+        _force(t1, q, v, amp1, sysd, cab, ten, bw, f, work, A)
+        cnt[0] += 1
+        for i in range(n):
+            r[i] = -f[i]
+        _band_matvec(Mb, bw, a, r, 1.0)
+        for j in range(m):
+            r[cd[j]] += lam[j]
+            c[j] = q[cd[j]] - x1[j]
+        rmax = 0.0
+        for i in range(n):
+            rmax = max(rmax, abs(r[i]))
+        info[3] = rmax
+        info[4] = k
+        finite = True
+        for i in range(n):
+            if not (math.isfinite(q[i]) and math.isfinite(f[i])):
+                finite = False
+        for j in range(m):
+            if not math.isfinite(c[j]):
+                finite = False
+        if not finite:
+            status = NONFINITE_VAL
+            out_v[:] = f
+            break
+        qmax = 0.0
+        for i in range(n):
+            w[i] = 1.0 / (atol + rtol * abs(q[i]))
+            qmax = max(qmax, abs(q[i]))
+        w_min = 1.0 / (atol + rtol * qmax)
+        if k > 0 and fac[0] != 0.0:
+            r1 = 0.0
+            for i in range(n):
+                r1 = max(r1, abs(s * r[i] / diagA[i]) * w[i])
+            r2 = 0.0
+            for j in range(m):
+                r2 = max(r2, abs(c[j]) * w_min)     # |C_q,j| = 1 for selection rows
+            res = max(r1, r2)
+            if res <= 1.0 and (inc <= 1.0 or res <= res_only):
+                break
+        else:
+            res = np.inf
+        if k == maxiter:
+            status = MAXITER
+            break
+        rate = inc / inc_prev if inc_prev > 0.0 else 0.0
+        refresh = (fac[0] == 0.0 or not reuse
+                   or (fac[2] == 0.0 and (rate > ref_rate or k >= ref_iter)))
+        if refresh:
+            ratio = _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work)
+            cnt[1] += 1
+            cnt[2] += 1
+            info[7] = ratio
+            if ratio == 0.0 or ratio <= 1e-14:
+                status = SINGULAR
+                fac[0] = 0.0
+                break
+            fac[0] = 1.0
+            fac[1] = h
+            fac[2] = 1.0
+        cnt[3] += 1
+        # eliminated saddle-point solve
+        for i in range(n):
+            dq[i] = 0.0
+            Adq[i] = 0.0
+        for j in range(m):
+            dq[cd[j]] = -c[j]
+        if m:
+            _band_matvec(A, bw, dq, Adq, 1.0)
+        for ii in range(free.size):
+            i = free[ii]
+            xf[ii] = -s * r[i] - Adq[i]
+        _band_solve(LU, bw, xf)
+        for ii in range(free.size):
+            dq[free[ii]] = xf[ii]
+        if m:
+            for i in range(n):
+                Adq[i] = 0.0
+            _band_matvec(A, bw, dq, Adq, 1.0)
+            for j in range(m):
+                dmu[j] = -s * r[cd[j]] - Adq[cd[j]]
+        fin = True
+        for i in range(n):
+            if not math.isfinite(dq[i]):
+                fin = False
+        for j in range(m):
+            if not math.isfinite(dmu[j]):
+                fin = False
+        if not fin:
+            status = NONFINITE_INC
+            break
+        incn = 0.0
+        for i in range(n):
+            q[i] += dq[i]
+            incn = max(incn, abs(dq[i]) * w[i])
+        for j in range(m):
+            lam[j] += dmu[j] / s
+        inc_prev = inc if math.isfinite(inc) else -1.0
+        inc = incn
+        if inc_prev >= 0.0 and k >= 2 and inc > div_rate * inc_prev:
+            status = DIVERGING
+            k += 1
+            break
+        k += 1
+    info[1] = inc
+    info[2] = res
+    info[4] = k
+    if inc_prev >= 0.0:
+        info[8] = inc_prev
+    if status != OK:
+        out_q[:] = q
+        return status
+    cm = 0.0
+    cv = 0.0
+    for j in range(m):
+        cm = max(cm, abs(c[j]))
+        cv = max(cv, abs(v[cd[j]] - xd1[j]))
+    info[5] = cm
+    info[6] = cv
+    out_q[:] = q
+    out_v[:] = v
+    out_a[:] = a
+    out_acc[:] = acc
+    out_lam[:] = lam
+    return OK
+
+
+@njit(cache=True)
+def attempt(t0, q0, v0, a0, acc0, lam0, h, modified, x1, xd1, amp1, sysd, cab, ten, bw, cd,
+            free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc, out_lam, info):
+    """``GeneralizedAlpha._attempt``: modified Newton retries once with fresh tangents when a
+    stale factorisation failed."""
+    if modified:
+        st = _newton(t0, q0, v0, a0, acc0, lam0, h, True, x1, xd1, amp1, sysd, cab, ten, bw,
+                     cd, free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc,
+                     out_lam, info)
+        if st == OK or st == SINGULAR or fac[2] != 0.0:
+            return st
+    return _newton(t0, q0, v0, a0, acc0, lam0, h, False, x1, xd1, amp1, sysd, cab, ten, bw,
+                   cd, free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc,
+                   out_lam, info)
+
+
+@njit(cache=True)
+def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab, ten, bw,
+              cd, free, prm, A, LU, diagA, fac, cnt, want_energy, Q, V, AA, ACC, LAM, RES,
+              NIT, E, info):
+    """Take ``len(ts)`` steps of length ``h`` (``ts[k]`` the end time of step k, computed as
+    in the Python driver); stop at the first failed attempt.  Returns ``(steps done, status
+    of the failed attempt or OK)``; the rows of ``Q, V, AA, ACC, LAM`` hold the states,
+    ``RES`` the constraint residuals, ``NIT`` the Newton iterations, ``E`` the energies."""
+    K = ts.size
+    for k in range(K):
+        if k == 0:
+            st = attempt(t0, q0, v0, a0, acc0, lam0, h, modified, X[0], XD[0], AMP[0], sysd,
+                         cab, ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, Q[0], V[0],
+                         AA[0], ACC[0], LAM[0], info)
+        else:
+            st = attempt(ts[k - 1], Q[k - 1], V[k - 1], AA[k - 1], ACC[k - 1], LAM[k - 1], h,
+                         modified, X[k], XD[k], AMP[k], sysd, cab, ten, bw, cd, free, prm, A,
+                         LU, diagA, fac, cnt, Q[k], V[k], AA[k], ACC[k], LAM[k], info)
+        if st != OK:
+            return k, st
+        RES[k, 0] = info[5]
+        RES[k, 1] = info[6]
+        NIT[k] = int(info[4])
+        if want_energy:
+            E[k] = energy(Q[k], V[k], sysd, cab, ten, bw)
+    return K, OK
+
+
+# =============================================================================== runtime state
+class CompiledRuntime:
+    """Per-integrator state of the compiled path: the description, the active-set part,
+    the work arrays and the factorisation (shared by the single-step and chunk calls)."""
+
+    def __init__(self, desc: CompiledSystem, integ):
+        self.desc = desc
+        n, bw = desc.n, desc.bw
+        from . import newton as _nw
+        self.prm = np.array([integ.alpha_m, integ.alpha_f, integ.beta, integ.gamma,
+                             integ.rtol, integ.atol, float(integ.maxiter),
+                             _nw.NEWTON_RESIDUAL_ONLY, _nw.NEWTON_REFRESH_RATE,
+                             float(_nw.NEWTON_REFRESH_ITER), _nw.NEWTON_DIVERGENCE_RATE])
+        self.modified = integ.newton == "modified"
+        self.A = np.zeros((n, 2 * bw + 1))
+        self.diagA = np.ones(n)
+        self.fac = np.zeros(3)
+        self.cnt = np.zeros(4, dtype=np.int64)
+        self.info = np.zeros(9)
+        self.cons: CompiledConstraints | None = None
+        self.reason = ""
+        self.refresh_constraints()
+
+    def refresh_constraints(self) -> bool:
+        """Rebuild the active-set part (after a restart); ``False``: Python path for it."""
+        c = self.desc.constraints()
+        self.fac[0] = 0.0
+        if isinstance(c, str):
+            self.cons = None
+            self.reason = c
+            return False
+        self.cons = c
+        n = self.desc.n
+        mask = np.ones(n, dtype=bool)
+        mask[c.cd] = False
+        self.free = np.flatnonzero(mask).astype(np.int64)
+        self.LU = np.zeros((self.free.size, 2 * self.desc.bw + 1))
+        self.reason = ""
+        return True
+
+    @property
+    def active(self) -> bool:
+        return self.cons is not None
+
+    def amplitudes(self, t: float) -> np.ndarray:
+        return np.array([float(a(t)) for a in self.desc.amplitudes])
+
+    def targets(self, t: float):
+        x, xd = self.cons.targets(t)
+        return np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(xd, dtype=float)
+
+    def take_counters(self, integ) -> None:
+        c = self.cnt
+        integ.n_force += int(c[0])
+        integ.n_jac += int(c[1])
+        integ.n_factorizations += int(c[2])
+        integ.n_newton += int(c[3])
+        c[:] = 0

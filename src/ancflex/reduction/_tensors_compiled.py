@@ -1,0 +1,202 @@
+"""Compiled (numba) evaluation of the exact reduced tensors of
+:class:`~ancflex.reduction.tensors.ReducedTensorForce`, for the compiled integrator path.
+
+Same formulas as ``tensors._Component`` (see the module docstring of
+:mod:`ancflex.reduction.tensors`): with ``Y`` (nr, dim) the component's reduced coordinates
+and ``S = Y Y^T``,
+
+* quartic form: ``Sigma = 1/2 U4 : S - b``, ``K_(ai),(cj) = Sigma_ac delta_ij + sum_be
+  Y_bi U4_abce Y_ej``, ``U = 1/8 S:U4:S - 1/2 b:S + c``;
+* gauss form: ``eps_k = 1/2 <G_k, S> - rho_k``, ``Sigma = sum_k eps_k G_k``,
+  ``K = Sigma ⊗ I + sum_k vec(G_k Y) vec(G_k Y)^T``, ``U = 1/2 sum_k eps_k^2``;
+
+force ``F = Sigma Y``, tangent symmetrised as in the NumPy code.  All components are stacked
+in flat arrays (:func:`tensor_arrays`), so one compiled function serves any number of them.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def tensor_arrays(force) -> tuple | None:
+    """Flat kernel data of a :class:`ReducedTensorForce` (``None`` if it has fallback groups)."""
+    if force.fallback:
+        return None
+    kinds, nrs, ms, cs = [], [], [], []
+    idx, data, bvec, pidx = [], [], [], []
+    io, do, bo, po = [0], [0], [0], [0]
+    for tc in force.components:
+        if tc.method == "quartic":
+            kinds.append(0)
+            data.append(tc.U4.ravel())
+            bvec.append(np.asarray(tc.b, dtype=float).ravel())
+            ms.append(0)
+        elif tc.method == "gauss":
+            kinds.append(1)
+            data.append(tc.G.ravel())
+            bvec.append(np.asarray(tc.rho, dtype=float).ravel())
+            ms.append(tc.G.shape[0])
+        else:
+            return None
+        nrs.append(tc.nr)
+        cs.append(tc.c)
+        idx.append(np.asarray(tc.idx, dtype=np.int64))
+        pidx.append(np.asarray(tc.pidx, dtype=np.int64).ravel())
+        io.append(io[-1] + idx[-1].size)
+        do.append(do[-1] + data[-1].size)
+        bo.append(bo[-1] + bvec[-1].size)
+        po.append(po[-1] + pidx[-1].size)
+
+    def cat(x, dt):
+        return np.ascontiguousarray(np.concatenate(x) if x else np.zeros(0), dtype=dt)
+
+    return (np.asarray(kinds, dtype=np.int64), np.asarray(nrs, dtype=np.int64),
+            np.asarray(ms, dtype=np.int64), np.asarray(cs, dtype=np.float64),
+            cat(idx, np.int64), np.asarray(io, dtype=np.int64),
+            cat(data, np.float64), np.asarray(do, dtype=np.int64),
+            cat(bvec, np.float64), np.asarray(bo, dtype=np.int64),
+            cat(pidx, np.int64), np.asarray(po, dtype=np.int64), int(force.dim))
+
+
+def empty_tensor_arrays(d: int) -> tuple:
+    z = np.zeros(0, dtype=np.int64)
+    o = np.zeros(1, dtype=np.int64)
+    return (z, z, z, np.zeros(0), z, o, np.zeros(0), o, np.zeros(0), o, z, o, int(d))
+
+
+@njit(cache=True)
+def _stress(e, ten, ci, Y, S, Sig, eps):
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    nr = nrs[ci]
+    i0, d0, b0, p0 = io[ci], do[ci], bo[ci], po[ci]
+    for a in range(nr):
+        for i in range(d):
+            Y[a, i] = e[idx[i0 + a * d + i]]
+    for a in range(nr):
+        for b in range(nr):
+            s_ = 0.0
+            for i in range(d):
+                s_ += Y[a, i] * Y[b, i]
+            S[a, b] = s_
+    nn = nr * nr
+    if kinds[ci] == 0:
+        npk = nr * (nr + 1) // 2
+        sig = np.empty(npk)
+        for p in range(npk):
+            s_ = 0.0
+            base = d0 + p * nn
+            for k in range(nn):
+                s_ += data[base + k] * S[k // nr, k % nr]
+            sig[p] = 0.5 * s_
+        for a in range(nr):
+            for b in range(nr):
+                Sig[a, b] = sig[pidx[p0 + a * nr + b]] - bvec[b0 + a * nr + b]
+    else:
+        m = ms[ci]
+        Sig[:, :] = 0.0
+        for k in range(m):
+            base = d0 + k * nn
+            s_ = 0.0
+            for ab in range(nn):
+                s_ += data[base + ab] * S[ab // nr, ab % nr]
+            ek = 0.5 * s_ - bvec[b0 + k]
+            eps[k] = ek
+            for ab in range(nn):
+                Sig[ab // nr, ab % nr] += ek * data[base + ab]
+
+
+@njit(cache=True)
+def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
+    """Add ``T^T Q_nl(T e)`` to ``F`` and, when ``want_k``, ``scale * T^T K_t T`` to ``Ab``."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    for ci in range(kinds.size):
+        nr = nrs[ci]
+        i0, d0, p0 = io[ci], do[ci], po[ci]
+        Y = np.empty((nr, d))
+        S = np.empty((nr, nr))
+        Sig = np.empty((nr, nr))
+        eps = np.empty(max(ms[ci], 1))
+        _stress(e, ten, ci, Y, S, Sig, eps)
+        for a in range(nr):
+            for i in range(d):
+                s_ = 0.0
+                for b in range(nr):
+                    s_ += Sig[a, b] * Y[b, i]
+                F[idx[i0 + a * d + i]] += s_
+        if not want_k:
+            continue
+        nd = nr * d
+        Km = np.zeros((nd, nd))
+        nn = nr * nr
+        if kinds[ci] == 0:
+            npk = nr * (nr + 1) // 2
+            Zh = np.empty((npk, nr, d))          # Zh[p, c, j] = sum_e U4[p, c, e] Y[e, j]
+            for p in range(npk):
+                base = d0 + p * nn
+                for c in range(nr):
+                    for j in range(d):
+                        s_ = 0.0
+                        for ee in range(nr):
+                            s_ += data[base + c * nr + ee] * Y[ee, j]
+                        Zh[p, c, j] = s_
+            for a in range(nr):
+                for b in range(nr):
+                    p = pidx[p0 + a * nr + b]
+                    for i in range(d):
+                        ybi = Y[b, i]
+                        for c in range(nr):
+                            for j in range(d):
+                                Km[a * d + i, c * d + j] += Zh[p, c, j] * ybi
+        else:
+            GY = np.empty(nd)
+            for k in range(ms[ci]):
+                base = d0 + k * nn
+                for a in range(nr):
+                    for i in range(d):
+                        s_ = 0.0
+                        for b in range(nr):
+                            s_ += data[base + a * nr + b] * Y[b, i]
+                        GY[a * d + i] = s_
+                for r in range(nd):
+                    for c in range(nd):
+                        Km[r, c] += GY[r] * GY[c]
+        for a in range(nr):
+            for c in range(nr):
+                for i in range(d):
+                    Km[a * d + i, c * d + i] += Sig[a, c]
+        for r in range(nd):
+            gr = idx[i0 + r]
+            for c in range(nd):
+                gc = idx[i0 + c]
+                Ab[gr, bw + gc - gr] += scale * 0.5 * (Km[r, c] + Km[c, r])
+
+
+@njit(cache=True)
+def tensor_energy(e, ten):
+    """``U_nl(T e)`` summed over the components."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    U = 0.0
+    for ci in range(kinds.size):
+        nr = nrs[ci]
+        b0 = bo[ci]
+        Y = np.empty((nr, d))
+        S = np.empty((nr, nr))
+        Sig = np.empty((nr, nr))
+        eps = np.empty(max(ms[ci], 1))
+        _stress(e, ten, ci, Y, S, Sig, eps)
+        if kinds[ci] == 0:
+            s1 = 0.0
+            s2 = 0.0
+            for a in range(nr):
+                for b in range(nr):
+                    bab = bvec[b0 + a * nr + b]
+                    s1 += (Sig[a, b] + bab) * S[a, b]
+                    s2 += bab * S[a, b]
+            U += 0.25 * s1 - 0.5 * s2 + cs[ci]
+        else:
+            s1 = 0.0
+            for k in range(ms[ci]):
+                s1 += eps[k] * eps[k]
+            U += 0.5 * s1
+    return U
