@@ -10,8 +10,12 @@ absolute tolerance 1e-10 (ancflex: weighted increment and residual norms, see
 ancflex.integrate.generalized_alpha; Exudyn: its residual norm relative to the initial
 residual; the numbers are equal, their meaning differs slightly), one thread each
 (Exudyn ``parallel.numberOfThreads = 1``; ancflex ``simulate(blas_threads=1)``).  Exudyn uses
-modified Newton by default; ancflex is run with full and with modified Newton.  Exudyn's
-linear solver: the faster of EXUdense and EigenSparse for each size (both are timed).
+modified Newton by default; ancflex is run with full and with modified Newton on its
+compiled path (``ancflex.integrate._compiled``, numba) and with modified Newton on the Python
+path (``compiled=False``), whose tip the compiled runs must reproduce (to 1e-8 m; they run
+the same algorithm).  The JIT compile time (or the load from numba's on-disk cache) is
+measured once by a short warm-up run and printed separately; it is not in the timings.
+Exudyn's linear solver: the faster of EXUdense and EigenSparse for each size (both timed).
 
 Printed: wall time of the time loop (model built, not timed), Newton iterations and
 Jacobian evaluations (Exudyn: ``it.newtonStepsCount``, ``it.newtonJacobiCount``), the ratio
@@ -54,7 +58,7 @@ def cable_mesh(nel: int):
         return Mesh(2, ("r", "r_x"), coords, [blk], {"start": [0], "end": [nel]})
 
 
-def ancflex_run(nel: int, newton: str):
+def ancflex_run(nel: int, newton: str, compiled: bool = True, n_steps: int = N_STEPS):
     m = Model(2)
     body = m.add_mesh(cable_mesh(nel), material=Material(E=E, rho=RHO), area=A, inertia=I)
     m.fix(body.node_set("start"), ("r",))
@@ -62,8 +66,8 @@ def ancflex_run(nel: int, newton: str):
     m.finalize()
     tip = int(body.node_set("end")[0])
     t0 = time.perf_counter()
-    sol = simulate(m, (0.0, N_STEPS * H), H, rho_inf=RHO_INF, newton=newton, rtol=RTOL,
-                   atol=ATOL, progress=False, blas_threads=1)
+    sol = simulate(m, (0.0, n_steps * H), H, rho_inf=RHO_INF, newton=newton, rtol=RTOL,
+                   atol=ATOL, progress=False, blas_threads=1, compiled=compiled)
     dt = time.perf_counter() - t0
     st = sol.stats
     return dict(t=dt, tip=m.node_positions(sol.q[-1], [tip])[0], newton=st["n_newton"],
@@ -136,9 +140,17 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="*", default=[8, 32, 128, 512])
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
+    import os
+
     import exudyn
     print(f"cable pendulum, {N_STEPS} steps of {H:g} s, rho_inf = {RHO_INF}, rtol = {RTOL:g}, "
-          f"atol = {ATOL:g}; Exudyn {exudyn.__version__}")
+          f"atol = {ATOL:g}; Exudyn {exudyn.__version__}; load average "
+          f"{os.getloadavg()[0]:.1f}")
+    t0 = time.perf_counter()
+    ancflex_run(4, "modified", n_steps=3)
+    ancflex_run(4, "full", n_steps=3)
+    print(f"JIT compile or cache load of the compiled path (first run, not in the timings): "
+          f"{time.perf_counter() - t0:.2f} s")
     hdr = (f"{'nel':>4} {'ndof':>5} | {'code':<24} {'t [s]':>7} {'Newton':>7} {'Jac':>6} | "
            f"{'ratio':>6} | tip (x, y) [m]")
     print(hdr)
@@ -147,8 +159,11 @@ def main() -> None:
         ex = [best(lambda s=s: exudyn_run(nel, s), args.repeat)
               for s in (("dense", "sparse") if nel <= 128 else ("sparse",))]
         exb = min(ex, key=lambda r: r["t"])
-        rows = [("ancflex full Newton", best(lambda: ancflex_run(nel, "full"), args.repeat)),
-                ("ancflex modified Newton", best(lambda: ancflex_run(nel, "modified"), args.repeat))]
+        rows = [("ancflex full (compiled)", best(lambda: ancflex_run(nel, "full"), args.repeat)),
+                ("ancflex modified (compiled)",
+                 best(lambda: ancflex_run(nel, "modified"), args.repeat)),
+                ("ancflex modified (Python)",
+                 best(lambda: ancflex_run(nel, "modified", False), 1))]
         rows += [(f"Exudyn ({r['solver']})", r) for r in ex]
         for name, r in rows:
             ratio = f"{r['t'] / exb['t']:6.2f}" if name.startswith("ancflex") else "      "
@@ -157,6 +172,9 @@ def main() -> None:
         print(f"{'':11}| tip difference ancflex - Exudyn: "
               f"{np.linalg.norm(rows[0][1]['tip'] - exb['tip']):.2e} m; ratio against Exudyn's "
               f"faster solver ({exb['solver']})")
+        dtip = max(np.linalg.norm(rows[i][1]["tip"] - rows[2][1]["tip"]) for i in (0, 1))
+        print(f"{'':11}| tip difference compiled - Python path: {dtip:.2e} m; best ratio "
+              f"{min(rows[0][1]['t'], rows[1][1]['t']) / exb['t']:.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,17 @@ constraint), released from a horizontal line.  ndof = 2 N.  For each N the same 
 with the dense path with one BLAS thread, the dense path with the default BLAS threads, and
 the sparse (SuperLU) path; full Newton.
 
+Second part: the seed's 33-DOF reduced falling plate (``examples/falling_plate_reduced.toml``:
+Craig-Bampton, precomputed reduced tensors, pin) for 1 s at h = 1e-3 s, with the example's
+full Newton and with modified Newton, on the compiled path (``ancflex.integrate._compiled``)
+and on the Python path (``compiled=False``): wall time, time per step, the real-time factor
+(simulated / wall time) and the largest difference of the reduced coordinates between the
+two paths.  The JIT compile time (or cache load) of the compiled path is measured by a short
+warm-up run and printed separately.
+
 Run::
 
-    .venv/bin/python benchmarks/bench_integrator.py [N ...]
+    .venv/bin/python benchmarks/bench_integrator.py [N ...] [--plate-only] [--h 1e-3]
 """
 from __future__ import annotations
 
@@ -96,7 +104,53 @@ def steps_for(N):
     return 300 if N <= 100 else (100 if N <= 300 else 20)
 
 
+def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 2) -> None:
+    import os
+    import pathlib
+    import warnings
+
+    from ancflex.scenarios import build_run, load_scenario
+    path = pathlib.Path(__file__).parents[1] / "examples" / "falling_plate_reduced.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # the reduction's ProjectionWarning
+        run = build_run(load_scenario(path))
+    system = run.system
+    opts = {k: v for k, v in run.options.items() if k not in ("progress", "newton")}
+    t0 = time.perf_counter()
+    simulate(system, (0.0, 3 * h), h, progress=False, **opts)
+    jit = time.perf_counter() - t0
+    print(f"\nreduced falling plate ({system.ndof} coordinates), h = {h:g} s, t = {t_end:g} s; "
+          f"JIT compile or cache load {jit:.2f} s (not in the timings); load average "
+          f"{os.getloadavg()[0]:.1f}")
+    print(f"{'newton':>9} {'path':>9} | {'wall [s]':>8} {'us/step':>8} {'x real time':>11} "
+          f"{'Newton':>7} {'Jac':>6} | max |e_py - e_compiled|")
+    for newton in ("full", "modified"):
+        sols = {}
+        for compiled in (True, False):
+            best = None
+            for _ in range(repeat if compiled else 1):
+                w0 = time.perf_counter()
+                sol = simulate(system, (0.0, t_end), h, progress=False, newton=newton,
+                               compiled=compiled, **opts)
+                wall = time.perf_counter() - w0
+                best = wall if best is None else min(best, wall)
+            sols[compiled] = sol
+            st = sol.stats
+            diff = (f"{np.max(np.abs(sols[True].q - sol.q)):.1e}" if not compiled else "")
+            print(f"{newton:>9} {'compiled' if compiled else 'Python':>9} | {best:8.3f} "
+                  f"{best / st['n_steps'] * 1e6:8.1f} {t_end / best:11.1f} {st['n_newton']:7d} "
+                  f"{st['n_jac']:6d} | {diff}", flush=True)
+
+
 def main(argv):
+    h = 1e-3
+    if "--h" in argv:
+        i = argv.index("--h")
+        h = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
+    if "--plate-only" in argv:
+        reduced_plate(h)
+        return
     Ns = [int(a) for a in argv] or [10, 30, 100, 300, 1000]
     print(f"{'N':>6} {'ndof':>6} | {'dense 1 thr':>12} {'dense all':>12} {'sparse':>12}"
           "   steps/s (Newton it./step)")
@@ -109,6 +163,7 @@ def main(argv):
             sps, it = run(N, solver, threads, steps_for(N))
             cells.append(f"{sps:8.1f} ({it:.1f})")
         print(f"{N:>6} {2 * N:>6} | " + " ".join(f"{c:>12}" for c in cells), flush=True)
+    reduced_plate(h)
 
 
 if __name__ == "__main__":

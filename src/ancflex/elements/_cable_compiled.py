@@ -57,10 +57,12 @@ def empty_cable_arrays(d: int) -> tuple:
             np.zeros((0, 1)), np.zeros(1), np.zeros(0), np.zeros(0, dtype=np.int64), int(d))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
-    """Add ``Q_nl(q)`` to ``F`` and, when ``want_k``, ``scale * K_t(q)`` to the band ``Ab``."""
+    """Add ``Q_nl(q)`` to ``F`` and, when ``want_k``, ``scale * K_t(q)`` to the band ``Ab``;
+    returns the axial energy ``U_nl(q)`` (a by-product)."""
     dofs, Hx, cw, c0, wq, EAL, mean, d = cab
+    U = 0.0
     nel = dofs.shape[0]
     ng = Hx.shape[1]
     nd = 4 * d
@@ -88,6 +90,7 @@ def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
                     rr += s_ * s_
                 eps = 0.5 * (rr - c0[e, p])
                 sp_ = cw[e, p] * eps
+                U += 0.5 * sp_ * eps
                 for a in range(4):
                     ha = Hx[e, p, a]
                     for i in range(d):
@@ -122,6 +125,7 @@ def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
                     for b in range(4):
                         G[a, b] += wq[p] * Hx[e, p, a] * Hx[e, p, b]
             c = EAL[e]
+            U += 0.5 * c * em * em
             for k in range(nd):
                 Qe[k] = c * em * g[k]
             if want_k:
@@ -140,6 +144,7 @@ def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
                 for l_ in range(nd):
                     gl = dofs[e, l_]
                     Ab[gk, bw + gl - gk] += scale * Ke[k, l_]
+    return U
 
 
 @njit(cache=True)

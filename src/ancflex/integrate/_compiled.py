@@ -171,13 +171,14 @@ def _coordinate_constraints(model, dof_map=None, jac=None):
     return CompiledConstraints(cd, targets, constant)
 
 
-def _model_parts(model):
-    """Checks shared by full and reduced models: cable groups, dead loads, no extra forces."""
+def _model_parts(model, groups: bool = True):
+    """Checks shared by full and reduced models: cable groups (when ``groups``; a reduced
+    model's tensors cover its groups), dead loads, no extra forces."""
     from ..elements.cable import Cable
     from ..elements.rigid import RigidBody
     from ..loads import Load
     cables = []
-    for gi, g in enumerate(model.groups):
+    for gi, g in enumerate(model.groups if groups else ()):
         t = type(g.family)
         if t is Cable:
             cables.append(g)
@@ -218,7 +219,7 @@ def _describe_model(model) -> CompiledSystem | str:
     a, b = model.rayleigh
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.array(model.q_ref, dtype=float),
             np.zeros(n), f0, np.ascontiguousarray(Fvar), np.array(model.q_ref, dtype=float),
-            Fpot, np.array([float(a), float(b)]))
+            Fpot, np.array([float(a), float(b), 1.0]))
     return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=cab, ten=empty_tensor_arrays(model.dim),
                           amplitudes=[ld.amplitude for ld in model.loads],
                           constraints=lambda: _coordinate_constraints(model),
@@ -234,7 +235,7 @@ def _describe_reduced(red) -> CompiledSystem | str:
         return ("the reduced model evaluates its nonlinear force in full coordinates "
                 "(call precompute_tensors() for the compiled path)")
     model = red.model
-    parts = _model_parts(model)
+    parts = _model_parts(model, groups=False)
     if isinstance(parts, str):
         return parts
     ten = tensor_arrays(red.nonlinear)
@@ -253,7 +254,7 @@ def _describe_reduced(red) -> CompiledSystem | str:
     a, b = model.rayleigh
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
             f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
-            np.array([float(a), float(b)]))
+            np.array([float(a), float(b), 0.0]))
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,
@@ -279,7 +280,7 @@ def describe(system) -> CompiledSystem | str:
 
 
 # =============================================================================== band algebra
-@njit(cache=True)
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
 def _band_matvec(Ab, bw, x, y, alpha):
     """``y += alpha * A x``."""
     n = x.size
@@ -292,7 +293,7 @@ def _band_matvec(Ab, bw, x, y, alpha):
         y[i] += alpha * s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
 def _band_dot(Ab, bw, x, z):
     """``z^T A x``."""
     n = x.size
@@ -305,7 +306,7 @@ def _band_dot(Ab, bw, x, z):
     return tot
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _band_lu(L, bw):
     """In-place LU without pivoting of a band matrix; returns ``min|pivot| / max|pivot|``."""
     n = L.shape[0]
@@ -332,7 +333,7 @@ def _band_lu(L, bw):
     return pmin / pmax if pmax > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _band_solve(L, bw, b):
     n = b.size
     for i in range(n):
@@ -348,29 +349,41 @@ def _band_solve(L, bw, b):
 
 
 # =============================================================================== the system
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k):
-    """``F = K_c (q - q_ref) - k_shift + Q_nl(q)``; with ``want_k`` add ``scale * (K_c + K_t)``."""
+    """``F = K_c (q - q_ref) - k_shift + Q_nl(q)``; with ``want_k`` add ``scale * (K_c + K_t)``
+    to ``Ab``.  Returns the elastic energy ``1/2 d^T K_c d + U_nl(q)``, ``d = q - e_ref``."""
     Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
     n = q.size
     dq = q - qref
-    for i in range(n):
-        F[i] = -kshift[i]
+    F[:] = 0.0
     _band_matvec(Kcb, bw, dq, F, 1.0)
+    if ray[2] != 0.0:              # e_ref = q_ref, k_shift = 0: reuse K_c d
+        Uc = 0.0
+        for i in range(n):
+            Uc += dq[i] * F[i]
+        Uc *= 0.5
+    else:
+        de = q - eref
+        Uc = 0.5 * _band_dot(Kcb, bw, de, de)
+    for i in range(n):
+        F[i] -= kshift[i]
     if want_k:
         for i in range(n):
             for k in range(2 * bw + 1):
                 Ab[i, k] += scale * Kcb[i, k]
-    cable_force_tangent(q, cab, F, Ab, bw, scale, want_k)
-    tensor_force_tangent(q, ten, F, Ab, bw, scale, want_k)
+    U = cable_force_tangent(q, cab, F, Ab, bw, scale, want_k)
+    U += tensor_force_tangent(q, ten, F, Ab, bw, scale, want_k)
+    return Uc + U
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy):
-    """Total generalized force ``f = f_0 + sum amp_k F_k - f_int(q) - D v``."""
+    """Total generalized force ``f = f_0 + sum amp_k F_k - f_int(q) - D v``; returns the
+    elastic energy at ``q``."""
     Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
     n = q.size
-    _internal(q, sysd, cab, ten, bw, work, dummy, 0.0, False)
+    U = _internal(q, sysd, cab, ten, bw, work, dummy, 0.0, False)
     for i in range(n):
         f[i] = f0[i] - work[i]
     for k in range(Fvar.shape[0]):
@@ -381,6 +394,7 @@ def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy):
         _band_matvec(Mb, bw, v, f, -ray[0])
     if ray[1] != 0.0:
         _band_matvec(Kcb, bw, v, f, -ray[1])
+    return U
 
 
 @njit(cache=True)
@@ -390,12 +404,13 @@ def energy(q, v, sysd, cab, ten, bw):
     d = q - eref
     U = 0.5 * _band_dot(Mb, bw, v, v) + 0.5 * _band_dot(Kcb, bw, d, d)
     U += cable_energy(q, cab) + tensor_energy(q, ten)
+    # (run_chunk takes the elastic part from the last force evaluation instead)
     for i in range(q.size):
         U -= Fpot[i] * d[i]
     return U
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
     """Iteration matrix ``A = M + s (K_c + K_t) + s gv D`` (band), its LU on the free
     coordinates, and the scaling diagonal; returns the pivot ratio."""
@@ -427,13 +442,14 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
     return _band_lu(LU, bw)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten, bw, cd,
             free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc, out_lam, info):
     """One Newton iteration of ``GeneralizedAlpha._newton`` (same algorithm and tests).
 
     ``fac = [valid, h_key, fresh]``, ``cnt = [n_force, n_jac, n_factorizations, n_newton]``,
-    ``info = [t1, inc, res, max|r|, k, max|C|, max|C_q v + C_t|, pivot ratio]``.
+    ``info = [t1, inc, res, max|r|, k, max|C|, max|C_q v + C_t|, pivot ratio, previous inc,
+    elastic energy of the accepted state]``.
     """
     Mb = sysd[0]
     am, af, beta, gamma = prm[0], prm[1], prm[2], prm[3]
@@ -478,7 +494,8 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
             acc[i] = (q[i] - q_t[i]) / bh2
             v[i] = v_t[i] + (gamma * h) * acc[i]
             a[i] = a_t[i] + ca * acc[i]
-        _force(t1, q, v, amp1, sysd, cab, ten, bw, f, work, A)
+        Uel = _force(t1, q, v, amp1, sysd, cab, ten, bw, f, work, A)
+        info[9] = Uel
         cnt[0] += 1
         for i in range(n):
             r[i] = -f[i]
@@ -643,8 +660,12 @@ def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab
         RES[k, 0] = info[5]
         RES[k, 1] = info[6]
         NIT[k] = int(info[4])
-        if want_energy:
-            E[k] = energy(Q[k], V[k], sysd, cab, ten, bw)
+        if want_energy:             # elastic part from the last force evaluation
+            Mb, Fpot, eref = sysd[0], sysd[7], sysd[6]
+            Ek = 0.5 * _band_dot(Mb, bw, V[k], V[k]) + info[9]
+            for i in range(eref.size):
+                Ek -= Fpot[i] * (Q[k, i] - eref[i])
+            E[k] = Ek
     return K, OK
 
 
@@ -666,7 +687,7 @@ class CompiledRuntime:
         self.diagA = np.ones(n)
         self.fac = np.zeros(3)
         self.cnt = np.zeros(4, dtype=np.int64)
-        self.info = np.zeros(9)
+        self.info = np.zeros(10)
         self.cons: CompiledConstraints | None = None
         self.reason = ""
         self.refresh_constraints()

@@ -562,6 +562,20 @@ class _Recorder:
         return e
 
 
+_CONTROLLER: list = [None, -1]
+
+
+def _blas_controller():
+    """A ``threadpoolctl.ThreadpoolController``, re-scanned only when modules were imported
+    since the last call (the scan of the loaded libraries costs milliseconds, as much as a
+    whole small compiled run)."""
+    nmod = len(sys.modules)
+    if _CONTROLLER[0] is None or _CONTROLLER[1] != nmod:
+        from threadpoolctl import ThreadpoolController
+        _CONTROLLER[0], _CONTROLLER[1] = ThreadpoolController(), nmod
+    return _CONTROLLER[0]
+
+
 def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
              method: str | type[Integrator] = "generalized-alpha",
              events: Sequence = (), writer: Any = None, callback=None,
@@ -627,8 +641,7 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
 
     limiter = None
     if blas_threads is not None:
-        from threadpoolctl import threadpool_limits
-        limiter = threadpool_limits(limits=int(blas_threads), user_api="blas")
+        limiter = _blas_controller().limit(limits=int(blas_threads), user_api="blas")
     try:
         integ = cls(system, t0, t_end, h, events=events, **options)
         energy_fn = getattr(system, "energy", None)

@@ -18,6 +18,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: reassociation lets LLVM vectorise the reductions (round-off level changes only); no
+#: assumptions about NaN/inf, so the integrator's finiteness checks stay valid
+_FM = {"reassoc", "contract"}
+
 
 def tensor_arrays(force) -> tuple | None:
     """Flat kernel data of a :class:`ReducedTensorForce` (``None`` if it has fallback groups)."""
@@ -65,7 +69,7 @@ def empty_tensor_arrays(d: int) -> tuple:
     return (z, z, z, np.zeros(0), z, o, np.zeros(0), o, np.zeros(0), o, z, o, int(d))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
 def _stress(e, ten, ci, Y, S, Sig, eps):
     kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
     nr = nrs[ci]
@@ -73,13 +77,13 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
     for a in range(nr):
         for i in range(d):
             Y[a, i] = e[idx[i0 + a * d + i]]
+    nn = nr * nr
     for a in range(nr):
         for b in range(nr):
             s_ = 0.0
             for i in range(d):
                 s_ += Y[a, i] * Y[b, i]
-            S[a, b] = s_
-    nn = nr * nr
+            S[a * nr + b] = s_
     if kinds[ci] == 0:
         npk = nr * (nr + 1) // 2
         sig = np.empty(npk)
@@ -87,7 +91,7 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
             s_ = 0.0
             base = d0 + p * nn
             for k in range(nn):
-                s_ += data[base + k] * S[k // nr, k % nr]
+                s_ += data[base + k] * S[k]
             sig[p] = 0.5 * s_
         for a in range(nr):
             for b in range(nr):
@@ -99,25 +103,29 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
             base = d0 + k * nn
             s_ = 0.0
             for ab in range(nn):
-                s_ += data[base + ab] * S[ab // nr, ab % nr]
+                s_ += data[base + ab] * S[ab]
             ek = 0.5 * s_ - bvec[b0 + k]
             eps[k] = ek
-            for ab in range(nn):
-                Sig[ab // nr, ab % nr] += ek * data[base + ab]
+            for a in range(nr):
+                for b in range(nr):
+                    Sig[a, b] += ek * data[base + a * nr + b]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
 def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
-    """Add ``T^T Q_nl(T e)`` to ``F`` and, when ``want_k``, ``scale * T^T K_t T`` to ``Ab``."""
+    """Add ``T^T Q_nl(T e)`` to ``F`` and, when ``want_k``, ``scale * T^T K_t T`` to ``Ab``;
+    returns ``U_nl(T e)`` (a by-product)."""
     kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    U = 0.0
     for ci in range(kinds.size):
         nr = nrs[ci]
         i0, d0, p0 = io[ci], do[ci], po[ci]
         Y = np.empty((nr, d))
-        S = np.empty((nr, nr))
+        S = np.empty(nr * nr)
         Sig = np.empty((nr, nr))
         eps = np.empty(max(ms[ci], 1))
         _stress(e, ten, ci, Y, S, Sig, eps)
+        U += _energy_of(ten, ci, S, Sig, eps)
         for a in range(nr):
             for i in range(d):
                 s_ = 0.0
@@ -131,23 +139,25 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
         nn = nr * nr
         if kinds[ci] == 0:
             npk = nr * (nr + 1) // 2
-            Zh = np.empty((npk, nr, d))          # Zh[p, c, j] = sum_e U4[p, c, e] Y[e, j]
+            Zh = np.empty((npk, nd))          # Zh[p, (c, j)] = sum_e U4[p, c, e] Y[e, j]
+            YT = np.ascontiguousarray(Y.T)
             for p in range(npk):
                 base = d0 + p * nn
                 for c in range(nr):
+                    row = base + c * nr
                     for j in range(d):
                         s_ = 0.0
                         for ee in range(nr):
-                            s_ += data[base + c * nr + ee] * Y[ee, j]
-                        Zh[p, c, j] = s_
+                            s_ += data[row + ee] * YT[j, ee]
+                        Zh[p, c * d + j] = s_
             for a in range(nr):
                 for b in range(nr):
                     p = pidx[p0 + a * nr + b]
                     for i in range(d):
                         ybi = Y[b, i]
-                        for c in range(nr):
-                            for j in range(d):
-                                Km[a * d + i, c * d + j] += Zh[p, c, j] * ybi
+                        r = a * d + i
+                        for cj in range(nd):
+                            Km[r, cj] += Zh[p, cj] * ybi
         else:
             GY = np.empty(nd)
             for k in range(ms[ci]):
@@ -170,33 +180,41 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
             for c in range(nd):
                 gc = idx[i0 + c]
                 Ab[gr, bw + gc - gr] += scale * 0.5 * (Km[r, c] + Km[c, r])
+    return U
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
+def _energy_of(ten, ci, S, Sig, eps):
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    nr = nrs[ci]
+    b0 = bo[ci]
+    if kinds[ci] == 0:
+        # U = 1/8 S:U4:S - 1/2 b:S + c with Sigma = 1/2 U4:S - b
+        s1 = 0.0
+        s2 = 0.0
+        for a in range(nr):
+            for b in range(nr):
+                bab = bvec[b0 + a * nr + b]
+                s1 += (Sig[a, b] + bab) * S[a * nr + b]
+                s2 += bab * S[a * nr + b]
+        return 0.25 * s1 - 0.5 * s2 + cs[ci]
+    s1 = 0.0
+    for k in range(ms[ci]):
+        s1 += eps[k] * eps[k]
+    return 0.5 * s1
+
+
+@njit(cache=True, fastmath=_FM)
 def tensor_energy(e, ten):
     """``U_nl(T e)`` summed over the components."""
     kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
     U = 0.0
     for ci in range(kinds.size):
         nr = nrs[ci]
-        b0 = bo[ci]
         Y = np.empty((nr, d))
-        S = np.empty((nr, nr))
+        S = np.empty(nr * nr)
         Sig = np.empty((nr, nr))
         eps = np.empty(max(ms[ci], 1))
         _stress(e, ten, ci, Y, S, Sig, eps)
-        if kinds[ci] == 0:
-            s1 = 0.0
-            s2 = 0.0
-            for a in range(nr):
-                for b in range(nr):
-                    bab = bvec[b0 + a * nr + b]
-                    s1 += (Sig[a, b] + bab) * S[a, b]
-                    s2 += bab * S[a, b]
-            U += 0.25 * s1 - 0.5 * s2 + cs[ci]
-        else:
-            s1 = 0.0
-            for k in range(ms[ci]):
-                s1 += eps[k] * eps[k]
-            U += 0.5 * s1
+        U += _energy_of(ten, ci, S, Sig, eps)
     return U
