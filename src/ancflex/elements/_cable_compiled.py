@@ -81,20 +81,21 @@ def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
             Ke[:, :] = 0.0
         if mean[e] == 0:
             for p in range(ng):
+                h0, h1, h2, h3 = Hx[e, p, 0], Hx[e, p, 1], Hx[e, p, 2], Hx[e, p, 3]
                 rr = 0.0
                 for i in range(d):
-                    s_ = 0.0
-                    for a in range(4):
-                        s_ += Hx[e, p, a] * X[a, i]
+                    s_ = h0 * X[0, i] + h1 * X[1, i] + h2 * X[2, i] + h3 * X[3, i]
                     rx[i] = s_
                     rr += s_ * s_
                 eps = 0.5 * (rr - c0[e, p])
                 sp_ = cw[e, p] * eps
                 U += 0.5 * sp_ * eps
-                for a in range(4):
-                    ha = Hx[e, p, a]
-                    for i in range(d):
-                        Qe[a * d + i] += ha * sp_ * rx[i]
+                for i in range(d):
+                    tq = sp_ * rx[i]
+                    Qe[i] += h0 * tq
+                    Qe[d + i] += h1 * tq
+                    Qe[2 * d + i] += h2 * tq
+                    Qe[3 * d + i] += h3 * tq
                 if want_k:
                     c = cw[e, p]
                     for a in range(4):

@@ -73,7 +73,8 @@ class CompiledSystem:
     """Constant arrays of a system for the compiled path (see the module docstring).
 
     ``sysd`` is the tuple handed to the compiled code: ``(Mb, Kcb, qref, kshift, f0, Fvar,
-    eref, Fpot, ray)``; ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
+    eref, Fpot, ray, Msb, Kcsb)`` (``ray = [alpha, beta, e_ref is q_ref, scalar band width,
+    dim]``; ``Msb``, ``Kcsb`` the scalar bands of ``M = m ⊗ I``, ``K_c = k ⊗ I``); ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
     returning the active-set description (:class:`CompiledConstraints` or a reason string).
     """
 
@@ -217,9 +218,12 @@ def _describe_model(model) -> CompiledSystem | str:
     Fvar = np.array([ld.F for ld in model.loads], dtype=float).reshape(len(model.loads), n)
     Fpot = f0 + Fvar.sum(axis=0)
     a, b = model.rayleigh
+    ms, ks = model.m_scalar, model.k_scalar
+    bws = _bandwidth(ms, ks)
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.array(model.q_ref, dtype=float),
             np.zeros(n), f0, np.ascontiguousarray(Fvar), np.array(model.q_ref, dtype=float),
-            Fpot, np.array([float(a), float(b), 1.0]))
+            Fpot, np.array([float(a), float(b), 1.0, float(bws), float(model.dim)]),
+            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws))
     return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=cab, ten=empty_tensor_arrays(model.dim),
                           amplitudes=[ld.amplitude for ld in model.loads],
                           constraints=lambda: _coordinate_constraints(model),
@@ -252,9 +256,12 @@ def _describe_reduced(red) -> CompiledSystem | str:
                     dtype=float).reshape(len(model.loads), n)
     Fpot = f0 + Fvar.sum(axis=0)
     a, b = model.rayleigh
+    ms, ks = red.m_scalar_reduced, red.k_scalar_reduced
+    bws = ms.shape[0] - 1
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
             f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
-            np.array([float(a), float(b), 0.0]))
+            np.array([float(a), float(b), 0.0, float(bws), float(model.dim)]),
+            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws))
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,
@@ -306,6 +313,43 @@ def _band_dot(Ab, bw, x, z):
     return tot
 
 
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _kron_matvec(sysd, which, x, y, alpha):
+    """``y += alpha * (S ⊗ I_dim) x`` with ``S`` the scalar band ``sysd[9 + which]`` (0: the
+    mass, 1: K_c); half the work of the full band, contiguous inner loop."""
+    Sb = sysd[9] if which == 0 else sysd[10]
+    bws = int(sysd[8][3])
+    d = int(sysd[8][4])
+    ns = Sb.shape[0]
+    for s_ in range(ns):
+        t0 = max(0, s_ - bws)
+        t1 = min(ns, s_ + bws + 1)
+        for i in range(d):
+            acc = 0.0
+            for t in range(t0, t1):
+                acc += Sb[s_, bws + t - s_] * x[t * d + i]
+            y[s_ * d + i] += alpha * acc
+
+
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _kron_dot(sysd, which, x, z):
+    """``z^T (S ⊗ I_dim) x``."""
+    Sb = sysd[9] if which == 0 else sysd[10]
+    bws = int(sysd[8][3])
+    d = int(sysd[8][4])
+    ns = Sb.shape[0]
+    tot = 0.0
+    for s_ in range(ns):
+        t0 = max(0, s_ - bws)
+        t1 = min(ns, s_ + bws + 1)
+        for i in range(d):
+            acc = 0.0
+            for t in range(t0, t1):
+                acc += Sb[s_, bws + t - s_] * x[t * d + i]
+            tot += z[s_ * d + i] * acc
+    return tot
+
+
 @njit(cache=True, no_cpython_wrapper=True)
 def _band_lu(L, bw):
     """In-place LU without pivoting of a band matrix; returns ``min|pivot| / max|pivot|``."""
@@ -350,40 +394,46 @@ def _band_solve(L, bw, b):
 
 # =============================================================================== the system
 @njit(cache=True, no_cpython_wrapper=True)
-def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k):
+def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k, dq):
     """``F = K_c (q - q_ref) - k_shift + Q_nl(q)``; with ``want_k`` add ``scale * (K_c + K_t)``
     to ``Ab``.  Returns the elastic energy ``1/2 d^T K_c d + U_nl(q)``, ``d = q - e_ref``."""
-    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    # indexed access, no full unpacking: every unpacked array costs a reference count pair
+    Kcb, qref, kshift, eref, ray = sysd[1], sysd[2], sysd[3], sysd[6], sysd[8]
     n = q.size
-    dq = q - qref
+    for i in range(n):
+        dq[i] = q[i] - qref[i]
     F[:] = 0.0
-    _band_matvec(Kcb, bw, dq, F, 1.0)
+    _kron_matvec(sysd, 1, dq, F, 1.0)
     if ray[2] != 0.0:              # e_ref = q_ref, k_shift = 0: reuse K_c d
         Uc = 0.0
         for i in range(n):
             Uc += dq[i] * F[i]
         Uc *= 0.5
     else:
-        de = q - eref
-        Uc = 0.5 * _band_dot(Kcb, bw, de, de)
+        for i in range(n):
+            dq[i] = q[i] - eref[i]
+        Uc = 0.5 * _kron_dot(sysd, 1, dq, dq)
     for i in range(n):
         F[i] -= kshift[i]
     if want_k:
         for i in range(n):
             for k in range(2 * bw + 1):
                 Ab[i, k] += scale * Kcb[i, k]
-    U = cable_force_tangent(q, cab, F, Ab, bw, scale, want_k)
-    U += tensor_force_tangent(q, ten, F, Ab, bw, scale, want_k)
+    U = 0.0
+    if cab[0].shape[0]:
+        U += cable_force_tangent(q, cab, F, Ab, bw, scale, want_k)
+    if ten[0].size:
+        U += tensor_force_tangent(q, ten, F, Ab, bw, scale, want_k)
     return Uc + U
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy):
+def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy, scratch):
     """Total generalized force ``f = f_0 + sum amp_k F_k - f_int(q) - D v``; returns the
     elastic energy at ``q``."""
-    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    f0, Fvar, ray = sysd[4], sysd[5], sysd[8]
     n = q.size
-    U = _internal(q, sysd, cab, ten, bw, work, dummy, 0.0, False)
+    U = _internal(q, sysd, cab, ten, bw, work, dummy, 0.0, False, scratch)
     for i in range(n):
         f[i] = f0[i] - work[i]
     for k in range(Fvar.shape[0]):
@@ -391,16 +441,16 @@ def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy):
         for i in range(n):
             f[i] += a * Fvar[k, i]
     if ray[0] != 0.0:
-        _band_matvec(Mb, bw, v, f, -ray[0])
+        _kron_matvec(sysd, 0, v, f, -ray[0])
     if ray[1] != 0.0:
-        _band_matvec(Kcb, bw, v, f, -ray[1])
+        _kron_matvec(sysd, 1, v, f, -ray[1])
     return U
 
 
 @njit(cache=True)
 def energy(q, v, sysd, cab, ten, bw):
     """Kinetic + elastic + potential energy of dead loads (as ``Model.energy``)."""
-    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd[:9]
     d = q - eref
     U = 0.5 * _band_dot(Mb, bw, v, v) + 0.5 * _band_dot(Kcb, bw, d, d)
     U += cable_energy(q, cab) + tensor_energy(q, ten)
@@ -411,10 +461,10 @@ def energy(q, v, sysd, cab, ten, bw):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
+def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work, scratch):
     """Iteration matrix ``A = M + s (K_c + K_t) + s gv D`` (band), its LU on the free
     coordinates, and the scaling diagonal; returns the pivot ratio."""
-    Mb, Kcb, qref, kshift, f0, Fvar, eref, Fpot, ray = sysd
+    Mb, Kcb, ray = sysd[0], sysd[1], sysd[8]
     n = q.size
     w = 2 * bw + 1
     cm = 1.0 + s * gv * ray[0]
@@ -422,7 +472,7 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
     for i in range(n):
         for k in range(w):
             A[i, k] = cm * Mb[i, k] + ck * Kcb[i, k]
-    _internal(q, sysd, cab, ten, bw, work, A, s, True)
+    _internal(q, sysd, cab, ten, bw, work, A, s, True, scratch)
     dmax = 0.0
     for i in range(n):
         diagA[i] = abs(A[i, bw])
@@ -444,14 +494,14 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work):
 
 @njit(cache=True, no_cpython_wrapper=True)
 def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten, bw, cd,
-            free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc, out_lam, info):
+            free, prm, A, LU, diagA, fac, cnt, ws, wm, out_q, out_v, out_a, out_acc, out_lam,
+            info):
     """One Newton iteration of ``GeneralizedAlpha._newton`` (same algorithm and tests).
 
     ``fac = [valid, h_key, fresh]``, ``cnt = [n_force, n_jac, n_factorizations, n_newton]``,
     ``info = [t1, inc, res, max|r|, k, max|C|, max|C_q v + C_t|, pivot ratio, previous inc,
     elastic energy of the accepted state]``.
     """
-    Mb = sysd[0]
     am, af, beta, gamma = prm[0], prm[1], prm[2], prm[3]
     rtol, atol = prm[4], prm[5]
     maxiter = int(prm[6])
@@ -462,12 +512,18 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
     info[0] = t1
     bh2 = beta * h * h
     ca = (1.0 - am) / (1.0 - af)
-    q_t = q0 + h * v0 + h * h * (0.5 - beta) * acc0
-    v_t = v0 + h * (1.0 - gamma) * acc0
-    a_t = (am * acc0 - af * a0) / (1.0 - af)
-    acc = (a0 - am * acc0) / (1.0 - am)
-    q = q_t + bh2 * acc
-    lam = lam0.copy()
+    q_t, v_t, a_t, acc, q = ws[0], ws[1], ws[2], ws[3], ws[4]
+    f, work, r, dq, Adq, w, v, a = ws[5], ws[6], ws[7], ws[8], ws[9], ws[10], ws[11], ws[12]
+    xf = ws[13, :free.size]
+    lam, c, dmu = wm[0], wm[1], wm[2]
+    for i in range(n):
+        q_t[i] = q0[i] + h * v0[i] + h * h * (0.5 - beta) * acc0[i]
+        v_t[i] = v0[i] + h * (1.0 - gamma) * acc0[i]
+        a_t[i] = (am * acc0[i] - af * a0[i]) / (1.0 - af)
+        acc[i] = (a0[i] - am * acc0[i]) / (1.0 - am)
+        q[i] = q_t[i] + bh2 * acc[i]
+    for j in range(m):
+        lam[j] = lam0[j]
     s = bh2 / ca
     gv = gamma / (beta * h)
     if (not reuse) or fac[0] == 0.0 or abs(fac[1] - h) > 1e-9 * h:
@@ -475,17 +531,6 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
     fac[2] = 0.0
     inc = np.inf
     inc_prev = -1.0           # -1: None
-    f = np.empty(n)
-    work = np.empty(n)
-    r = np.empty(n)
-    c = np.empty(m)
-    dq = np.empty(n)
-    Adq = np.empty(n)
-    xf = np.empty(free.size)
-    dmu = np.empty(m)
-    w = np.empty(n)
-    v = v_t.copy()
-    a = a_t.copy()
     status = OK
     k = 0
     res = np.inf
@@ -494,12 +539,12 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
             acc[i] = (q[i] - q_t[i]) / bh2
             v[i] = v_t[i] + (gamma * h) * acc[i]
             a[i] = a_t[i] + ca * acc[i]
-        Uel = _force(t1, q, v, amp1, sysd, cab, ten, bw, f, work, A)
+        Uel = _force(t1, q, v, amp1, sysd, cab, ten, bw, f, work, A, ws[14])
         info[9] = Uel
         cnt[0] += 1
         for i in range(n):
             r[i] = -f[i]
-        _band_matvec(Mb, bw, a, r, 1.0)
+        _kron_matvec(sysd, 0, a, r, 1.0)
         for j in range(m):
             r[cd[j]] += lam[j]
             c[j] = q[cd[j]] - x1[j]
@@ -543,7 +588,8 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         refresh = (fac[0] == 0.0 or not reuse
                    or (fac[2] == 0.0 and (rate > ref_rate or k >= ref_iter)))
         if refresh:
-            ratio = _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work)
+            ratio = _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work,
+                           ws[14])
             cnt[1] += 1
             cnt[2] += 1
             info[7] = ratio
@@ -559,22 +605,23 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for i in range(n):
             dq[i] = 0.0
             Adq[i] = 0.0
-        for j in range(m):
-            dq[cd[j]] = -c[j]
-        if m:
-            _band_matvec(A, bw, dq, Adq, 1.0)
+        for j in range(m):            # A_fc dq_c: only the held columns
+            cj = cd[j]
+            dq[cj] = -c[j]
+            for i in range(max(0, cj - bw), min(n, cj + bw + 1)):
+                Adq[i] += A[i, bw + cj - i] * dq[cj]
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
         _band_solve(LU, bw, xf)
         for ii in range(free.size):
             dq[free[ii]] = xf[ii]
-        if m:
-            for i in range(n):
-                Adq[i] = 0.0
-            _band_matvec(A, bw, dq, Adq, 1.0)
-            for j in range(m):
-                dmu[j] = -s * r[cd[j]] - Adq[cd[j]]
+        for j in range(m):            # (A dq)_c: only the held rows
+            i = cd[j]
+            acc_i = 0.0
+            for jj in range(max(0, i - bw), min(n, i + bw + 1)):
+                acc_i += A[i, bw + jj - i] * dq[jj]
+            dmu[j] = -s * r[i] - acc_i
         fin = True
         for i in range(n):
             if not math.isfinite(dq[i]):
@@ -623,24 +670,25 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
 
 @njit(cache=True)
 def attempt(t0, q0, v0, a0, acc0, lam0, h, modified, x1, xd1, amp1, sysd, cab, ten, bw, cd,
-            free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc, out_lam, info):
+            free, prm, A, LU, diagA, fac, cnt, ws, wm, out_q, out_v, out_a, out_acc, out_lam,
+            info):
     """``GeneralizedAlpha._attempt``: modified Newton retries once with fresh tangents when a
     stale factorisation failed."""
     if modified:
         st = _newton(t0, q0, v0, a0, acc0, lam0, h, True, x1, xd1, amp1, sysd, cab, ten, bw,
-                     cd, free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc,
-                     out_lam, info)
+                     cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, out_q, out_v, out_a,
+                     out_acc, out_lam, info)
         if st == OK or st == SINGULAR or fac[2] != 0.0:
             return st
     return _newton(t0, q0, v0, a0, acc0, lam0, h, False, x1, xd1, amp1, sysd, cab, ten, bw,
-                   cd, free, prm, A, LU, diagA, fac, cnt, out_q, out_v, out_a, out_acc,
+                   cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, out_q, out_v, out_a, out_acc,
                    out_lam, info)
 
 
 @njit(cache=True)
 def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab, ten, bw,
-              cd, free, prm, A, LU, diagA, fac, cnt, want_energy, Q, V, AA, ACC, LAM, RES,
-              NIT, E, info):
+              cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, want_energy, Q, V, AA, ACC, LAM,
+              RES, NIT, E, info):
     """Take ``len(ts)`` steps of length ``h`` (``ts[k]`` the end time of step k, computed as
     in the Python driver); stop at the first failed attempt.  Returns ``(steps done, status
     of the failed attempt or OK)``; the rows of ``Q, V, AA, ACC, LAM`` hold the states,
@@ -649,20 +697,20 @@ def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab
     for k in range(K):
         if k == 0:
             st = attempt(t0, q0, v0, a0, acc0, lam0, h, modified, X[0], XD[0], AMP[0], sysd,
-                         cab, ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, Q[0], V[0],
-                         AA[0], ACC[0], LAM[0], info)
+                         cab, ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, Q[0],
+                         V[0], AA[0], ACC[0], LAM[0], info)
         else:
             st = attempt(ts[k - 1], Q[k - 1], V[k - 1], AA[k - 1], ACC[k - 1], LAM[k - 1], h,
                          modified, X[k], XD[k], AMP[k], sysd, cab, ten, bw, cd, free, prm, A,
-                         LU, diagA, fac, cnt, Q[k], V[k], AA[k], ACC[k], LAM[k], info)
+                         LU, diagA, fac, cnt, ws, wm, Q[k], V[k], AA[k], ACC[k], LAM[k], info)
         if st != OK:
             return k, st
         RES[k, 0] = info[5]
         RES[k, 1] = info[6]
         NIT[k] = int(info[4])
         if want_energy:             # elastic part from the last force evaluation
-            Mb, Fpot, eref = sysd[0], sysd[7], sysd[6]
-            Ek = 0.5 * _band_dot(Mb, bw, V[k], V[k]) + info[9]
+            Fpot, eref = sysd[7], sysd[6]
+            Ek = 0.5 * _kron_dot(sysd, 0, V[k], V[k]) + info[9]
             for i in range(eref.size):
                 Ek -= Fpot[i] * (Q[k, i] - eref[i])
             E[k] = Ek
@@ -688,6 +736,7 @@ class CompiledRuntime:
         self.fac = np.zeros(3)
         self.cnt = np.zeros(4, dtype=np.int64)
         self.info = np.zeros(10)
+        self.ws = np.zeros((15, n))
         self.cons: CompiledConstraints | None = None
         self.reason = ""
         self.refresh_constraints()
@@ -706,6 +755,7 @@ class CompiledRuntime:
         mask[c.cd] = False
         self.free = np.flatnonzero(mask).astype(np.int64)
         self.LU = np.zeros((self.free.size, 2 * self.desc.bw + 1))
+        self.wm = np.zeros((3, c.cd.size))
         self.reason = ""
         return True
 

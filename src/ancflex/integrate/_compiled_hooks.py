@@ -134,7 +134,8 @@ def attempt(integ, st: State, h: float) -> State:
     q, v, a, acc, lam = _arrays(crt, d.n, m)
     status = C.attempt(float(st.t), _c(st.q), _c(st.v), _c(st.a), _c(st.extra["acc"]), lam0,
                        float(h), crt.modified, x1, xd1, amp, d.sysd, d.cab, d.ten, d.bw, cd,
-                       crt.free, crt.prm, crt.A, crt.LU, crt.diagA, crt.fac, crt.cnt, q, v, a,
+                       crt.free, crt.prm, crt.A, crt.LU, crt.diagA, crt.fac, crt.cnt, crt.ws, crt.wm,
+                       q, v, a,
                        acc, lam, crt.info)
     crt.take_counters(integ)
     if status != C.OK:
@@ -166,7 +167,8 @@ def _run(integ, st, h, ts, X, XD, AMP, want_energy):
     done, status = C.run_chunk(float(st.t), _c(st.q), _c(st.v), _c(st.a), _c(st.extra["acc"]),
                                lam0, float(h), crt.modified, ts, X, XD, AMP, d.sysd, d.cab,
                                d.ten, d.bw, crt.cons.cd, crt.free, crt.prm, crt.A, crt.LU,
-                               crt.diagA, crt.fac, crt.cnt, want_energy, Q, V, AA, ACC, LAM,
+                               crt.diagA, crt.fac, crt.cnt, crt.ws, crt.wm, want_energy, Q, V,
+                               AA, ACC, LAM,
                                RES, NIT, E, crt.info)
     return int(done), int(status), (Q, V, AA, ACC, LAM, RES, NIT, E)
 
