@@ -17,7 +17,8 @@ the same algorithm).  The JIT compile time (or the load from numba's on-disk cac
 measured once by a short warm-up run and printed separately; it is not in the timings.
 Exudyn's linear solver: the faster of EXUdense and EigenSparse for each size (both timed).
 
-Printed: wall time of the time loop (model built, not timed), Newton iterations and
+Printed: wall time of the time loop (model built, not timed; the CPU-time ratio too, which
+is less disturbed by other processes on a shared machine; both codes run single-threaded), Newton iterations and
 Jacobian evaluations (Exudyn: ``it.newtonStepsCount``, ``it.newtonJacobiCount``), the ratio
 ancflex / Exudyn, and the tip positions of both.  The elements differ (ancflex: linearised
 curvature ``r_xx``, constant bending stiffness, Green axial strain; Exudyn: nonlinear
@@ -65,12 +66,12 @@ def ancflex_run(nel: int, newton: str, compiled: bool = True, n_steps: int = N_S
     m.set_gravity([0.0, -G])
     m.finalize()
     tip = int(body.node_set("end")[0])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = simulate(m, (0.0, n_steps * H), H, rho_inf=RHO_INF, newton=newton, rtol=RTOL,
                    atol=ATOL, progress=False, blas_threads=1, compiled=compiled)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     st = sol.stats
-    return dict(t=dt, tip=m.node_positions(sol.q[-1], [tip])[0], newton=st["n_newton"],
+    return dict(t=dt, cpu=cpu, tip=m.node_positions(sol.q[-1], [tip])[0], newton=st["n_newton"],
                 jac=st["n_jac"], fact=st["n_factorizations"], steps=st["n_steps"],
                 solver=sol.stats.get("linear_solver", ""))
 
@@ -118,13 +119,13 @@ def exudyn_run(nel: int, solver: str):
     ss.linearSolver.solverType = (exu.LinearSolverType.EigenSparse if solver == "sparse"
                                   else exu.LinearSolverType.EXUdense)
     sv = exu.MainSolverImplicitSecondOrder()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ok = sv.SolveSystem(mbs, ss)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     if ok is False:
         raise RuntimeError(f"Exudyn dynamic solve failed with {nel} elements")
     pos = mbs.GetNodeOutput(nodes[-1], exu.OutputVariableType.Position)
-    return dict(t=dt, tip=np.asarray(pos[:2]), newton=sv.it.newtonStepsCount,
+    return dict(t=dt, cpu=cpu, tip=np.asarray(pos[:2]), newton=sv.it.newtonStepsCount,
                 jac=sv.it.newtonJacobiCount, solver=solver)
 
 
@@ -132,6 +133,7 @@ def best(fn, repeat):
     runs = [fn() for _ in range(repeat)]
     out = dict(runs[0])
     out["t"] = min(r["t"] for r in runs)
+    out["cpu"] = min(r["cpu"] for r in runs)
     return out
 
 
@@ -173,8 +175,11 @@ def main() -> None:
               f"{np.linalg.norm(rows[0][1]['tip'] - exb['tip']):.2e} m; ratio against Exudyn's "
               f"faster solver ({exb['solver']})")
         dtip = max(np.linalg.norm(rows[i][1]["tip"] - rows[2][1]["tip"]) for i in (0, 1))
+        excpu = min(r["cpu"] for r in ex)
         print(f"{'':11}| tip difference compiled - Python path: {dtip:.2e} m; best ratio "
-              f"{min(rows[0][1]['t'], rows[1][1]['t']) / exb['t']:.2f}", flush=True)
+              f"{min(rows[0][1]['t'], rows[1][1]['t']) / exb['t']:.2f} (wall), "
+              f"{min(rows[0][1]['cpu'], rows[1][1]['cpu']) / excpu:.2f} (CPU time, less "
+              "sensitive to the machine's load)", flush=True)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ Second part: the seed's 33-DOF reduced falling plate (``examples/falling_plate_r
 Craig-Bampton, precomputed reduced tensors, pin) for 1 s at h = 1e-3 s, with the example's
 full Newton and with modified Newton, on the compiled path (``ancflex.integrate._compiled``)
 and on the Python path (``compiled=False``): wall time, time per step, the real-time factor
-(simulated / wall time) and the largest difference of the reduced coordinates between the
+(simulated / wall time; also from the CPU time, less disturbed by other processes on a
+shared machine) and the largest difference of the reduced coordinates between the
 two paths.  The JIT compile time (or cache load) of the compiled path is measured by a short
 warm-up run and printed separately.
 
@@ -123,22 +124,25 @@ def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 2) -> None:
           f"JIT compile or cache load {jit:.2f} s (not in the timings); load average "
           f"{os.getloadavg()[0]:.1f}")
     print(f"{'newton':>9} {'path':>9} | {'wall [s]':>8} {'us/step':>8} {'x real time':>11} "
-          f"{'Newton':>7} {'Jac':>6} | max |e_py - e_compiled|")
+          f"{'CPU us/step':>11} {'x real (CPU)':>12} {'Newton':>7} {'Jac':>6} | "
+          "max |e_py - e_compiled|")
     for newton in ("full", "modified"):
         sols = {}
         for compiled in (True, False):
-            best = None
+            best = cbest = None
             for _ in range(repeat if compiled else 1):
-                w0 = time.perf_counter()
+                w0, c0 = time.perf_counter(), time.process_time()
                 sol = simulate(system, (0.0, t_end), h, progress=False, newton=newton,
                                compiled=compiled, **opts)
-                wall = time.perf_counter() - w0
+                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
                 best = wall if best is None else min(best, wall)
+                cbest = cpu if cbest is None else min(cbest, cpu)
             sols[compiled] = sol
             st = sol.stats
             diff = (f"{np.max(np.abs(sols[True].q - sol.q)):.1e}" if not compiled else "")
             print(f"{newton:>9} {'compiled' if compiled else 'Python':>9} | {best:8.3f} "
-                  f"{best / st['n_steps'] * 1e6:8.1f} {t_end / best:11.1f} {st['n_newton']:7d} "
+                  f"{best / st['n_steps'] * 1e6:8.1f} {t_end / best:11.1f} "
+                  f"{cbest / st['n_steps'] * 1e6:11.1f} {t_end / cbest:12.1f} {st['n_newton']:7d} "
                   f"{st['n_jac']:6d} | {diff}", flush=True)
 
 

@@ -66,12 +66,15 @@ def cable_force_tangent(q, cab, F, Ab, bw, scale, want_k):
     nel = dofs.shape[0]
     ng = Hx.shape[1]
     nd = 4 * d
-    X = np.empty((4, d))
-    rx = np.empty(d)
-    Qe = np.empty(nd)
-    Ke = np.empty((nd, nd))
-    g = np.empty(nd)
-    G = np.empty((4, 4))
+    # one allocation for the element work arrays (this runs twice per Newton iteration)
+    nk = nd * nd if want_k else 1
+    buf = np.empty(4 * d + d + 2 * nd + 16 + nk)
+    X = buf[:4 * d].reshape((4, d))
+    rx = buf[4 * d:5 * d]
+    Qe = buf[5 * d:5 * d + nd]
+    g = buf[5 * d + nd:5 * d + 2 * nd]
+    G = buf[5 * d + 2 * nd:5 * d + 2 * nd + 16].reshape((4, 4))
+    Ke = buf[5 * d + 2 * nd + 16:5 * d + 2 * nd + 16 + nk].reshape((nd, nd) if want_k else (1, 1))
     for e in range(nel):
         for a in range(4):
             for i in range(d):

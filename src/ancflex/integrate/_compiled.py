@@ -777,3 +777,39 @@ class CompiledRuntime:
         integ.n_factorizations += int(c[2])
         integ.n_newton += int(c[3])
         c[:] = 0
+
+
+# =============================================================================== stale caches
+def _flush_stale_caches() -> None:
+    """numba's on-disk cache of a function is keyed by its own source file only: the cached
+    integrator would keep an old copy of a kernel from another file after that file changed.
+    Store a stamp of the kernel files next to the cache and flush this module's caches when
+    it differs."""
+    import hashlib
+    import os
+
+    from ..elements import _cable_compiled
+    from ..reduction import _tensors_compiled
+    try:
+        files = [__file__, _cable_compiled.__file__, _tensors_compiled.__file__]
+        key = hashlib.sha1(repr([(f, os.stat(f).st_mtime_ns, os.stat(f).st_size)
+                                 for f in files]).encode()).hexdigest()
+        path = os.path.join(run_chunk._cache._cache_path, "ancflex-kernels.stamp")
+        try:
+            with open(path) as fh:
+                if fh.read() == key:
+                    return
+        except OSError:
+            pass
+        for obj in list(globals().values()):
+            cache = getattr(obj, "_cache", None)
+            if cache is not None and hasattr(obj, "py_func"):
+                cache.flush()
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "w") as fh:
+            fh.write(key)
+    except Exception as exc:     # an unusual cache setup: keep numba's own behaviour
+        log.debug("compiled path: could not check the kernel cache stamp (%s)", exc)
+
+
+_flush_stale_caches()

@@ -86,13 +86,7 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
             S[a * nr + b] = s_
     if kinds[ci] == 0:
         npk = nr * (nr + 1) // 2
-        sig = np.empty(npk)
-        for p in range(npk):
-            s_ = 0.0
-            base = d0 + p * nn
-            for k in range(nn):
-                s_ += data[base + k] * S[k]
-            sig[p] = 0.5 * s_
+        sig = 0.5 * np.dot(data[d0:d0 + npk * nn].reshape((npk, nn)), S)     # BLAS gemv
         for a in range(nr):
             for b in range(nr):
                 Sig[a, b] = sig[pidx[p0 + a * nr + b]] - bvec[b0 + a * nr + b]
@@ -139,25 +133,21 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
         nn = nr * nr
         if kinds[ci] == 0:
             npk = nr * (nr + 1) // 2
-            Zh = np.empty((npk, nd))          # Zh[p, (c, j)] = sum_e U4[p, c, e] Y[e, j]
-            YT = np.ascontiguousarray(Y.T)
-            for p in range(npk):
-                base = d0 + p * nn
-                for c in range(nr):
-                    row = base + c * nr
-                    for j in range(d):
-                        s_ = 0.0
-                        for ee in range(nr):
-                            s_ += data[row + ee] * YT[j, ee]
-                        Zh[p, c * d + j] = s_
+            # Zh[(p, c), j] = sum_e U4[p, c, e] Y[e, j]: one BLAS product
+            Zh = np.dot(data[d0:d0 + npk * nn].reshape((npk * nr, nr)), Y)
+            # W[b, (a, c, j)] = Zh[(p(a, b), c), j], then Km[(a, i), (c, j)] = sum_b Y[b, i] W
+            W = np.empty((nr, nr * nd))
             for a in range(nr):
                 for b in range(nr):
                     p = pidx[p0 + a * nr + b]
-                    for i in range(d):
-                        ybi = Y[b, i]
-                        r = a * d + i
-                        for cj in range(nd):
-                            Km[r, cj] += Zh[p, cj] * ybi
+                    for c in range(nr):
+                        for j in range(d):
+                            W[b, a * nd + c * d + j] = Zh[p * nr + c, j]
+            KmT = np.dot(np.ascontiguousarray(Y.T), W)
+            for a in range(nr):
+                for i in range(d):
+                    for cj in range(nd):
+                        Km[a * d + i, cj] = KmT[i, a * nd + cj]
         else:
             GY = np.empty(nd)
             for k in range(ms[ci]):
