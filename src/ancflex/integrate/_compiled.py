@@ -393,7 +393,9 @@ def _band_solve(L, bw, b):
 
 
 # =============================================================================== the system
-@njit(cache=True, no_cpython_wrapper=True)
+# inlined at the numba level: every call level that passes the description tuples costs
+# reference counts of all their arrays (about 0.4 us per call, measured)
+@njit(cache=True, no_cpython_wrapper=True, inline='always')
 def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k, dq):
     """``F = K_c (q - q_ref) - k_shift + Q_nl(q)``; with ``want_k`` add ``scale * (K_c + K_t)``
     to ``Ab``.  Returns the elastic energy ``1/2 d^T K_c d + U_nl(q)``, ``d = q - e_ref``."""
@@ -427,7 +429,7 @@ def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k, dq):
     return Uc + U
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, inline='always')
 def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy, scratch):
     """Total generalized force ``f = f_0 + sum amp_k F_k - f_int(q) - D v``; returns the
     elastic energy at ``q``."""
