@@ -98,15 +98,22 @@ class CompiledConstraints:
     constant: bool              # targets do not depend on t
 
 
+def _triplets(A):
+    """``(rows, cols, values)`` of a sparse or dense matrix (duplicates possible)."""
+    if sp.issparse(A):
+        if A.format != "csr":
+            A = sp.csr_array(A)
+        rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+        return rows, A.indices, A.data
+    A = np.asarray(A, dtype=float)
+    i, j = np.nonzero(A)
+    return i, j, A[i, j]
+
+
 def _band_of(A, n: int, bw: int) -> np.ndarray:
     Ab = np.zeros((n, 2 * bw + 1))
-    if sp.issparse(A):
-        C = sp.coo_array(A)
-        np.add.at(Ab, (C.row, bw + C.col - C.row), C.data)
-    else:
-        A = np.asarray(A, dtype=float)
-        i, j = np.nonzero(A)
-        Ab[i, bw + j - i] = A[i, j]
+    i, j, x = _triplets(A)
+    np.add.at(Ab, (i, bw + j - i), x)
     return Ab
 
 
@@ -115,14 +122,9 @@ def _bandwidth(*mats) -> int:
     for A in mats:
         if A is None:
             continue
-        if sp.issparse(A):
-            C = sp.coo_array(A)
-            if C.nnz:
-                bw = max(bw, int(np.max(np.abs(C.row - C.col))))
-        else:
-            i, j = np.nonzero(np.asarray(A))
-            if i.size:
-                bw = max(bw, int(np.max(np.abs(i - j))))
+        i, j, _ = _triplets(A)
+        if i.size:
+            bw = max(bw, int(np.max(np.abs(i - j))))
     return bw
 
 
