@@ -187,3 +187,10 @@ def test_fallback_is_logged_and_forced_raises(caplog):
     assert "Python path" in caplog.text and "Plate" in caplog.text
     with pytest.raises(InputError, match="Plate"):
         GeneralizedAlpha(m, 0.0, 1e-3, 1e-3, compiled=True)
+
+
+def test_uniform_times_are_exact_on_both_paths():
+    """Chunks and Python steps put uniform steps at t0 + k h (no drift of a running sum)."""
+    py, co = both(lambda: pendulum()[0], (0.0, 0.3), 1e-3, rho_inf=0.9)
+    for sol in (py, co):
+        np.testing.assert_array_equal(sol.t, np.arange(301) * 1e-3)
