@@ -1,4 +1,4 @@
-"""Cost per time step of the falling plate (METHOD.md 6.1) and where the time goes.
+"""Cost per time step of the falling plate (docs/method.md 6.1) and where the time goes.
 
 * the seed's 2 x 2 plate (108 coordinates) over the full second: faster than real time?
 * a mesh series n x n, n = 2, 4, 8, 16, 32 (108 ... 13068 coordinates): cost per step on the

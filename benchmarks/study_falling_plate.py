@@ -1,6 +1,6 @@
 """Issue 5: the falling plate, reduced vs full, measured honestly.
 
-The seed's falling plate (docs/falling_plate_study.md, METHOD.md 6.1): 0.3 m x 0.3 m,
+The seed's falling plate (docs/falling_plate_study.md, docs/method.md 6.1): 0.3 m x 0.3 m,
 h = 0.01 m, rho = 7.81e3 kg/m^3, E = 0.1 MPa, nu = 0.3 (assumed), g = 9.81 m/s^2 along -Z,
 pinned at ``corner_00`` (position fixed, free to rotate), released from rest horizontally.
 Generalized-alpha, rho_inf = 0.9, constant step ``H`` (shown converged below).

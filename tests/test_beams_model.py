@@ -1,7 +1,7 @@
 """Cables and 24-DOF beams at model level: frequencies, roll-up, elastica, torsion, invariants.
 
 References are computed here from their equations (Euler-Bernoulli ``beta_n L`` of
-METHOD.md section 7; the elastica by ``solve_bvp``; torsion and axial bar frequencies), never
+docs/method.md section 7; the elastica by ``solve_bvp``; torsion and axial bar frequencies), never
 pasted as numbers.
 """
 import math

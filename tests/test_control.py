@@ -20,7 +20,7 @@ from ancflex.solvers import modal_analysis, solve_static
 
 control = pytest.importorskip("control")
 
-# the robot's strip (METHOD.md 6.3): phosphor bronze, 0.6 mm thick; width 20 mm assumed
+# the robot's strip (docs/method.md 6.3): phosphor bronze, 0.6 mm thick; width 20 mm assumed
 STRIP = dict(E=1.1e11, rho=8.8e3, width=0.02, thickness=6e-4, L=0.35)
 # a stocky steel cantilever: low axial/bending stiffness contrast, so dense eigensolvers
 # give the lowest frequencies to ~1e-11 (see test_linearized_eigenvalues_are_modal_frequencies)

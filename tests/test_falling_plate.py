@@ -1,4 +1,4 @@
-"""The seed's falling plate (METHOD.md 6.1) and a latch caught by a state event.
+"""The seed's falling plate (docs/method.md 6.1) and a latch caught by a state event.
 
 * energy and constraint invariants of the undamped 108-coordinate plate over the seed's 1 s,
 * second order in time of the free corner's position (polyfit slope),

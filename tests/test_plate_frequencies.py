@@ -1,4 +1,4 @@
-"""Plate frequencies converge to the references of METHOD.md section 7 under refinement."""
+"""Plate frequencies converge to the references of docs/method.md section 7 under refinement."""
 import numpy as np
 import pytest
 
@@ -6,7 +6,7 @@ from ancflex import Material, Model, modal_analysis, rectangular_plate
 
 E, NU, RHO, H, A = 2.0e11, 0.3, 7800.0, 0.01, 1.0
 D = E * H**3 / (12 * (1 - NU**2))
-#: converged conforming bicubic (BFS) values, METHOD.md section 7
+#: converged conforming bicubic (BFS) values, docs/method.md section 7
 CANTILEVER = np.array([3.471, 8.507, 21.29, 27.20])
 SIMPLY_SUPPORTED = np.pi**2 * np.array([2.0, 5.0, 5.0, 8.0])   # (m^2 + n^2) for (1,1),(1,2),(2,1),(2,2)
 

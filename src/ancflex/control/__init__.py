@@ -1,4 +1,4 @@
-"""The control layer (METHOD.md section 5): from the constrained DAE to a state equation.
+"""The control layer (docs/method.md section 5): from the constrained DAE to a state equation.
 
 Workflow::
 

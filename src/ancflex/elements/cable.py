@@ -4,7 +4,7 @@ Each element has two nodes with coordinates ``r`` and ``r_x``; the position alon
 element is the cubic Hermite interpolation ``r(x) = sum_a H_a(x) X_a`` (``_hermite.py``),
 ``x in [0, L]``, the same scalar functions for every component (``S = H ⊗ I_dim``).
 
-Elastic energy, split as the seed asks (METHOD.md section 2):
+Elastic energy, split as the seed asks (docs/method.md section 2):
 
 .. math::
 
