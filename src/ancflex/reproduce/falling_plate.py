@@ -166,7 +166,14 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
         sol = simulate(system, (0.0, cfg.t_end), cfg.h, rho_inf=cfg.rho_inf, writer=out / f"{name}.h5",
                        progress=progress, metadata={"run": name}, observers=observers)
         wall = time.perf_counter() - t0
+        M = system.mass()
+        kinetic = 0.5 * np.einsum("ij,ij->i", sol.v, np.asarray((M @ sol.v.T).T))
+        drift = (float(np.max(np.abs(sol.energy - sol.energy[0])))
+                 if sol.energy is not None else float("nan"))
         summary["runs"][name] = {"ndof": int(system.ndof), "wall_time_s": wall,
+                                 "energy_drift_J": drift,
+                                 "energy_drift_over_peak_kinetic": drift / max(float(kinetic.max()),
+                                                                               1e-300),
                                  "newton_iterations": int(sol.stats["n_newton"]),
                                  "steps": int(sol.stats["n_steps"]),
                                  "max_constraint_residual": float(np.nanmax(np.abs(sol.constraint_residual)))}
@@ -187,7 +194,6 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
     t = s_full.t
     C_full = _corners(full, body, s_full.q)
     C_red = _corners(full, body, red.expand(s_red.q))
-    free = list(body.node_set("corners")).index(int(body.node_set("corner_11")[0]))
     diffs = {"reduction (seed basis)": np.linalg.norm(C_red - C_full, axis=2).max(axis=1) / cfg.size}
     estimates = {}
     if ind:
@@ -244,8 +250,9 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
         [(f"reduced ({red.ndof} DOF)", full, [red.expand(s_red.q[i]) for i in idx]),
          (f"full ({full.ndof} DOF)", full, [s_full.q[i] for i in idx])],
         times, title="falling plate (seed Fig. 2): pinned at the near corner, released horizontally"))
-    figs["corner_trajectories"] = str(_trajectories(out / "corner_trajectories.png", t, C_full[:, free],
-                                                    C_red[:, free], red.ndof, full.ndof))
+    figs["corner_trajectories"] = str(_trajectories(out / "corner_trajectories.png", t, C_full,
+                                                    C_red, red.ndof, full.ndof,
+                                                    _corner_names(body)))
     series = [(k, np.maximum(v, 1e-16)) for k, v in diffs.items()]
     series += [(k, np.maximum(np.interp(t, ob.t, np.asarray(ob.estimate) / cfg.size), 1e-16))
                for k, ob in estimates.items()]
@@ -267,23 +274,37 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
     summary["speed"] = {"reduced_over_full_wall_time":
                         summary["runs"]["reduced"]["wall_time_s"] / summary["runs"]["full"]["wall_time_s"]}
     save()
-    log("max corner distance / plate size:")
-    for k, v in summary["difference_over_plate_size"].items():
-        log("  " + k + ": " + ", ".join(f"{kk[4:]}: {vv:.3g}" for kk, vv in v.items()))
+    log("largest distance of any corner, in % of the plate size:")
+    for k, v in diffs.items():
+        log(f"  {k}: " + ", ".join(f"{100 * float(v[t <= T + 1e-12].max()):.3g} % over 0-{T:g} s"
+                                   for T in windows))
+    for name, r in summary["runs"].items():
+        log(f"  energy drift of the {name} run: {r['energy_drift_over_peak_kinetic']:.2g} of its "
+            "largest kinetic energy")
     log(f"wrote {out}/summary.json, snapshots.png, corner_trajectories.png, differences.png, animation.gif, *.h5")
     return summary
 
 
-def _trajectories(path, t, cf, cr, nr, nf):
+def _corner_names(body) -> list[str]:
+    ids = list(body.node_set("corners"))
+    names = {int(body.node_set(f"corner_{ij}")[0]): f"corner_{ij}" for ij in ("00", "10", "01", "11")}
+    return [names.get(int(n), f"node {n}") + (" (pinned)" if names.get(int(n)) == "corner_00" else "")
+            for n in ids]
+
+
+def _trajectories(path, t, cf, cr, nr, nf, names):
+    """Every corner (the error measure is the largest over all four), full solid, reduced
+    dashed, one colour per corner."""
     plt = plots._mpl()
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     for k, (ax, lab) in enumerate(zip(axes, "XYZ")):
-        ax.plot(t, cf[:, k], label=f"full ({nf} DOF)")
-        ax.plot(t, cr[:, k], "--", label=f"reduced ({nr} DOF)")
+        for c, name in enumerate(names):
+            ax.plot(t, cf[:, c, k], color=f"C{c}", lw=1.3, label=name if k == 0 else None)
+            ax.plot(t, cr[:, c, k], "--", color=f"C{c}", lw=1.0)
         ax.set_ylabel(f"{lab} [m]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend()
-    axes[0].set_title("free corner (opposite the pin)")
+    axes[0].legend(fontsize=8, ncol=2, loc="lower left")
+    axes[0].set_title(f"corners: full ({nf} DOF) solid, reduced ({nr} DOF) dashed")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
