@@ -49,12 +49,37 @@ from pathlib import Path
 import numpy as np
 
 from .. import Material, Model
-from ..constraints.base import CoordinateConstraint
+from ..constraints.drives import ClampDrive, DriveLimits, LimitedDrive, limited_acceleration
+from ..constraints.latch_rules import DelayedRelease, FloorCatch, UprightLock
+from ..control.sampled import (
+    OutputFeedback,
+    SampledLoop,
+    SampleEventFilter,
+    SaturatedVelocityFeedback,
+    relative_outputs,
+)
 from ..drag import QuadraticDrag
 from ..elements.cable import Section
-from ..integrate import StateEvent, TimeEvent, simulate
+from ..floor_contact import FloorContact
+from ..integrate import simulate
 from ..io import plots
 from ..mesh.lines import straight_line
+
+#: the drive of the first version of this module (kept for callers): a limited carriage
+Carriage = LimitedDrive
+__all__ = [
+    "Carriage",
+    "ClampDrive",
+    "FlippingRobot",
+    "FloorContact",
+    "LimitedDrive",
+    "RobotController",
+    "build",
+    "energy_balance",
+    "limited_acceleration",
+    "run",
+    "simulate_robot",
+]
 
 
 @dataclass
@@ -221,200 +246,6 @@ class FlippingRobot:
     redesign_on_lock: bool = True
 
 
-# ----------------------------------------------------------------------------- the drive
-class Carriage:
-    """A ball-screw carriage: C1 piecewise-quadratic horizontal trajectory.
-
-    ``segments`` holds ``(t_k, x_k, v_k, a_k)``: from ``t_k`` on, ``x = x_k + v_k tau + a_k
-    tau^2 / 2`` with ``tau = t - t_k`` (until the next segment).
-    """
-
-    def __init__(self, name: str, home: float, t0: float = 0.0):
-        self.name = name
-        self.home = float(home)
-        self.segments: list[tuple[float, float, float, float]] = [(float(t0), self.home, 0.0, 0.0)]
-
-    def state(self, t: float) -> tuple[float, float, float]:
-        tk, xk, vk, ak = self.segments[-1]
-        tau = t - tk
-        return xk + vk * tau + 0.5 * ak * tau * tau, vk + ak * tau, ak
-
-    def command(self, t: float, a: float) -> None:
-        """Hold acceleration ``a`` from ``t`` on (continuous position and velocity)."""
-        x, v, _ = self.state(t)
-        if abs(t - self.segments[-1][0]) < 1e-14:
-            self.segments[-1] = (self.segments[-1][0], self.segments[-1][1], self.segments[-1][2], float(a))
-        else:
-            self.segments.append((float(t), x, v, float(a)))
-
-    def history(self, t: np.ndarray) -> np.ndarray:
-        """``(x, v, a)`` at the times ``t`` (each sample's segment), shape (3, n)."""
-        t = np.asarray(t, dtype=float)
-        tk = np.array([s[0] for s in self.segments])
-        k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, None)
-        seg = np.array(self.segments)[k]
-        tau = t - seg[:, 0]
-        return np.vstack([seg[:, 1] + seg[:, 2] * tau + 0.5 * seg[:, 3] * tau**2,
-                          seg[:, 2] + seg[:, 3] * tau, seg[:, 3]])
-
-
-def limited_acceleration(a: float, x: float, v: float, T: float, *, home: float, stroke: float,
-                         v_max: float, a_max: float) -> float:
-    """Clip a commanded acceleration, held for ``T``, to the drive's limits.
-
-    Returns the value closest to ``a`` with ``|a| <= a_max``, ``|v + a T| <= v_max`` and such
-    that the carriage stays inside ``home +- stroke`` during the sample and can still stop
-    inside it afterwards by braking at ``a_max`` (``x1 + v1 |v1| / (2 a_max)``, ``x1, v1`` at
-    the end of the sample).  Braking at ``a_max`` always satisfies this when it held before,
-    so the carriage never leaves its stroke.
-    """
-    a = min(max(a, -a_max), a_max)
-    a = min(max(a, (-v_max - v) / T), (v_max - v) / T)
-
-    def upper(aa):   # highest point reached: in the sample, or after it braking at a_max
-        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
-        if v1 > 0:
-            return x1 + v1 * v1 / (2.0 * a_max) - home
-        return (x - v * v / (2.0 * aa) if v > 0 else x) - home
-
-    def lower(aa):
-        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
-        if v1 < 0:
-            return x1 - v1 * v1 / (2.0 * a_max) - home
-        return (x - v * v / (2.0 * aa) if v < 0 else x) - home
-
-    if upper(a) > stroke:      # largest a with upper(a) <= stroke (upper increases with a)
-        lo_a, hi_a = -a_max, a
-        if upper(lo_a) > stroke:
-            return -a_max
-        for _ in range(60):
-            mid = 0.5 * (lo_a + hi_a)
-            lo_a, hi_a = (mid, hi_a) if upper(mid) <= stroke else (lo_a, mid)
-        a = lo_a
-    elif lower(a) < -stroke:   # smallest a with lower(a) >= -stroke
-        lo_a, hi_a = a, a_max
-        if lower(hi_a) < -stroke:
-            return a_max
-        for _ in range(60):
-            mid = 0.5 * (lo_a + hi_a)
-            lo_a, hi_a = (lo_a, mid) if lower(mid) >= -stroke else (mid, hi_a)
-        a = hi_a
-    return a
-
-
-class FloorContact:
-    """Penalty contact of the strip's nodes with the floor ``y = floor`` (an ``extra_forces``
-    entry), Hunt-Crossley type: normal force ``N = k p max(0, 1 - b v_y)`` for a penetration
-    ``p > 0`` (continuous at first touch; the damping ``b`` only resists the approach, and
-    the floor never pulls), and regularised Coulomb friction ``-mu N tanh(v_x / v_eps)``.
-    Acts at nodes only (between nodes the strip may dip by a fraction of a millimetre).
-    """
-
-    def __init__(self, model: Model, nodes, *, floor: float, k: float, b: float, mu: float,
-                 v_eps: float):
-        self.ix = model.dofs(nodes, ("r",), [0])
-        self.iy = model.dofs(nodes, ("r",), [1])
-        self.floor, self.k, self.b, self.mu, self.v_eps = floor, k, b, mu, v_eps
-        self.ndof = model.ndof
-
-    def _parts(self, q, v):
-        p = np.maximum(self.floor - q[self.iy], 0.0)
-        vy, vx = v[self.iy], v[self.ix]
-        fac = np.maximum(1.0 - self.b * vy, 0.0)
-        N = self.k * p * fac
-        th = np.tanh(vx / self.v_eps)
-        return p, fac, N, th
-
-    def force(self, t, q, v):
-        p, fac, N, th = self._parts(q, v)
-        f = np.zeros(self.ndof)
-        f[self.iy] = N
-        f[self.ix] = -self.mu * N * th
-        return f
-
-    def jacobians(self, t, q, v):
-        import scipy.sparse as sp
-        p, fac, N, th = self._parts(q, v)
-        on = p > 0
-        dN_dy = np.where(on, -self.k * fac, 0.0)                       # dN / dq_y
-        dN_dvy = np.where(on & (fac > 0), -self.k * p * self.b, 0.0)   # dN / dv_y
-        dth = (1.0 - th**2) / self.v_eps
-        iy, ix = self.iy, self.ix
-        Jq = sp.csr_array((np.r_[dN_dy, -self.mu * th * dN_dy], (np.r_[iy, ix], np.r_[iy, iy])),
-                          shape=(self.ndof, self.ndof))
-        Jv = sp.csr_array((np.r_[dN_dvy, -self.mu * th * dN_dvy, -self.mu * N * dth],
-                           (np.r_[iy, ix, ix], np.r_[iy, iy, ix])), shape=(self.ndof, self.ndof))
-        return Jq, Jv
-
-
-class _FootUnit:
-    """A latch unit at one end of the strip: a pin catch, a rotation lock, a carriage."""
-
-    def __init__(self, model: Model, node: int, name: str):
-        self.node = node
-        self.name = name
-        self.pin = model.add_latch([node], ("r",), name=f"{name} pin")
-        self.rdofs = model.dofs([node], ("r",))
-        self.gdofs = model.dofs([node], ("r_x",))
-        self.carriage: Carriage | None = None
-        self._y = 0.0
-        self._g = np.zeros(2)
-        self.clamp = CoordinateConstraint(np.r_[self.rdofs, self.gdofs], motion=self._motion,
-                                          name=f"{name} clamp+drive")
-        self.clamp.active = False
-        model.add_constraint(self.clamp)
-        self.wrist = None     # (t0, T, phi0, phi1, |g|): a prescribed turn of the locked tangent
-
-    def _motion(self, t):
-        x, v, a = self.carriage.state(t)
-        g, gd, gdd = self._g, np.zeros(2), np.zeros(2)
-        if self.wrist is not None:
-            t0, T, p0, p1, mag = self.wrist
-            tau = min(max((t - t0) / T, 0.0), 1.0)
-            # quintic smoothstep: rest to rest, C2 (no jump of the prescribed acceleration)
-            s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-            sd = 30.0 * tau * tau * (1.0 - tau) ** 2 / T
-            sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2
-            dp = p1 - p0
-            phi, pd, pdd = p0 + dp * s, dp * sd, dp * sdd
-            e = np.array([math.cos(phi), math.sin(phi)])
-            n = np.array([-math.sin(phi), math.cos(phi)])
-            g = mag * e
-            gd = mag * pd * n
-            gdd = mag * (pdd * n - pd * pd * e)
-        return (np.array([x, self._y, g[0], g[1]]), np.array([v, 0.0, gd[0], gd[1]]),
-                np.array([a, 0.0, gdd[0], gdd[1]]))
-
-    def start_wrist(self, t: float, T: float, lean_deg: float, sgn: float) -> None:
-        """Turn the locked tangent from its present direction to ``lean_deg`` from the
-        upright (``sgn`` = +1 at A, whose tangent points into the strip, -1 at B) in ``T``."""
-        mag = float(np.linalg.norm(self._g))
-        p0 = math.atan2(self._g[1], self._g[0])
-        lean = math.radians(lean_deg)
-        p1 = math.atan2(sgn * math.cos(lean), sgn * math.sin(lean))
-        p1 = p0 + (p1 - p0 + math.pi) % (2.0 * math.pi) - math.pi      # the short way round
-        self.wrist = (float(t), float(T), p0, p1, mag)
-
-    def finish_wrist(self) -> None:
-        t0, T, p0, p1, mag = self.wrist
-        self._g = mag * np.array([math.cos(p1), math.sin(p1)])
-        self.wrist = None
-
-    def clamp_here(self, t: float, q: np.ndarray) -> None:
-        """Lock position and rotation at their current values; the carriage starts at rest."""
-        self.carriage = Carriage(self.name, float(q[self.rdofs[0]]), t)
-        self._y = float(q[self.rdofs[1]])
-        self._g = q[self.gdofs].copy()
-        self.pin.release()
-        self.clamp.active = True
-        self.wrist = None
-
-    def release(self) -> None:
-        self.wrist = None
-        self.clamp.active = False
-        self.pin.release()
-
-
 # ----------------------------------------------------------------------------- the designed law
 @dataclass
 class RobotDesign:
@@ -453,7 +284,7 @@ class RobotDesign:
                 "newton_iterations": d.iterations}
 
 
-def design_plant(system, model: Model, foot: _FootUnit, tip: _FootUnit):
+def design_plant(system, model: Model, foot: ClampDrive, tip: ClampDrive):
     """The constraint-free state equation of the strip standing on ``foot`` (clamped, its
     carriage acceleration the input), outputs ``[w, x, w_dot, x_dot]``."""
     from ..control import ConstrainedPlant, DriveAcceleration, NodePosition, NodeVelocity
@@ -464,7 +295,7 @@ def design_plant(system, model: Model, foot: _FootUnit, tip: _FootUnit):
                                      NodeVelocity([foot.node], [0], name="xdot")])
 
 
-def straight_through_foot(model: Model, foot: _FootUnit, q: np.ndarray) -> np.ndarray:
+def straight_through_foot(model: Model, foot: ClampDrive, q: np.ndarray) -> np.ndarray:
     """The strip straight and unstrained, through the clamped ``foot`` along its locked
     tangent (the zero-gravity equilibrium of the clamped strip; the start of the load
     stepping towards the equilibrium under gravity)."""
@@ -483,7 +314,7 @@ def straight_through_foot(model: Model, foot: _FootUnit, q: np.ndarray) -> np.nd
     return out
 
 
-def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit, tip: _FootUnit,
+def design_controller(cfg: FlippingRobot, system, model: Model, foot: ClampDrive, tip: ClampDrive,
                       *, t: float = 0.0, q: np.ndarray | None = None) -> RobotDesign:
     """Place the first bending pair at ``growth_rate +- i omega_d`` (``omega_d`` the open
     loop's damped frequency) and the carriage pair at ``-carriage_poles[0] +- i
@@ -519,9 +350,17 @@ def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit,
 
 
 class RobotController:
-    """The DSP: phase logic, the self-excitation law and the event actions."""
+    """The DSP: phase logic, the self-excitation law and the event actions.
 
-    def __init__(self, model: Model, cfg: FlippingRobot, units: list[_FootUnit], design_system=None):
+    Built from library parts: two :class:`~ancflex.constraints.drives.ClampDrive` units, a
+    :class:`~ancflex.control.sampled.SampledLoop` (ZOH, ``sample_rate``) that drives the
+    standing foot's carriage through its limits, and the latch rules of
+    :mod:`ancflex.constraints.latch_rules` (``landing``: :class:`FloorCatch`, ``release``:
+    :class:`DelayedRelease`, ``lock``: :class:`UprightLock`).  Phases: ``excite`` ->
+    (landing) ``latched`` -> (release) ``wrist`` | ``swing`` | ``excite``.
+    """
+
+    def __init__(self, model: Model, cfg: FlippingRobot, units: list[ClampDrive], design_system=None):
         self.model = model
         self.cfg = cfg
         self.units = units
@@ -534,56 +373,56 @@ class RobotController:
             raise ValueError(f"controller must be 'designed' or 'heuristic', got {cfg.controller!r}")
         self.foot = 0                 # index of the unit that is the clamped, driven foot
         self.phase = "excite"         # 'excite' -> 'latched' -> (release) 'excite'
-        self.t_release = math.inf
         self.flips = 0
         self.log: list[dict] = []     # phase changes
-        self.carriages: list[Carriage] = []
-        self.armed = False
+        self.carriages: list[LimitedDrive] = []
+        self.loop = SampledLoop(cfg.sample_rate)
+        self.catch = FloorCatch(self.tip_height, self.land,
+                                enabled=lambda: self.phase == "excite" and self.flips < self.cfg.max_flips,
+                                arm_height=cfg.arm_height, side=cfg.landing_side, ahead=self._tip_ahead)
+        self.releaser = DelayedRelease(cfg.latch_delay, self.release)
+        self.ratchet = UprightLock(lambda t, q, v: self.lean(q), self.lock,
+                                   enabled=lambda: self.phase == "swing")
 
     @property
-    def tip_unit(self) -> _FootUnit:
+    def tip_unit(self) -> ClampDrive:
         return self.units[1 - self.foot]
+
+    @property
+    def armed(self) -> bool:
+        return self.catch.armed
+
+    @property
+    def t_release(self) -> float:
+        return self.releaser.t_release
 
     def start(self, q: np.ndarray) -> None:
         u = self.units[self.foot]
-        u.clamp_here(0.0, q)
-        self.carriages.append(u.carriage)
+        self.carriages.append(u.clamp_here(0.0, q))
         if self.cfg.controller == "designed":
             self.designs.append(design_controller(self.cfg, self.design_system, self.model, u,
                                                   self.tip_unit, t=0.0, q=q))
 
-    def command(self, t, q, v, x, xd) -> float:
-        """The law's commanded acceleration (before the drive limiter)."""
+    def law(self):
+        """The law of the standing foot (before the drive limiter): ``a(t, q, v, x, x_dot)``."""
         c = self.cfg
-        car = self.units[self.foot].carriage
-        wdot = float(v[self.tip_unit.rdofs[0]]) - xd
+        tip = self.tip_unit.rdofs
         if c.controller == "designed":
             d = self.designs[-1]
-            w = float(q[self.tip_unit.rdofs[0]]) - x
-            y = np.array([w, x, wdot, xd]) - d.y0
-            return -float(d.K @ y)
-        return c.a_max * -math.tanh(c.gain * wdot / c.a_max) - c.kp * (x - car.home) - c.kd * xd
+            return OutputFeedback(d.K, d.y0, relative_outputs(tip))
+        return SaturatedVelocityFeedback(c.gain, c.kp, c.kd, c.a_max, self.units[self.foot].carriage.home,
+                                         lambda t, q, v, xd: float(v[tip[0]]) - xd)
+
+    def command(self, t, q, v, x, xd) -> float:
+        """The law's commanded acceleration (before the drive limiter)."""
+        return self.law()(t, q, v, x, xd)
 
     # -- signals
     def tip_height(self, t, q, v) -> float:
         return float(q[self.tip_unit.rdofs[1]]) - self.cfg.floor
 
-    def landing_g(self, t, q, v) -> float:
-        """Tip height above the floor while the robot is exciting (positive otherwise)."""
-        if self.phase != "excite" or self.flips >= self.cfg.max_flips:
-            return 1.0
-        hgt = self.tip_height(t, q, v)
-        if not self.armed:
-            return max(hgt, 1e-3)
-        side = self.cfg.landing_side
-        if side != 0:
-            dx = float(q[self.tip_unit.rdofs[0]] - q[self.units[self.foot].rdofs[0]])
-            if dx * side < 0:
-                return 1.0
-        return self.tip_height(t, q, v)
-
-    def release_g(self, t, q, v) -> float:
-        return t - self.t_release if math.isfinite(self.t_release) else -1.0
+    def _tip_ahead(self, t, q, v) -> float:
+        return float(q[self.tip_unit.rdofs[0]] - q[self.units[self.foot].rdofs[0]])
 
     # -- actions
     def sample(self, t, q, v):
@@ -593,26 +432,20 @@ class RobotController:
         car = u.carriage
         if self.phase == "swing" or car is None:
             return
-        x, xd, _ = car.state(t)
-        T = 1.0 / c.sample_rate
-        if self.phase == "excite" and self.tip_height(t, q, v) > c.arm_height:
-            self.armed = True
+        if self.phase == "excite":
+            self.catch.watch(t, q, v)
         if self.phase == "wrist" and t >= self.t_wrist_end - 1e-12:
             self.end_wrist(t, q, v)
         if self.phase == "excite" and self.flips < c.max_flips:
-            a = self.command(t, q, v, x, xd)
+            self.loop.apply(t, q, v, car, self.command)
         else:   # brake to rest and hold
-            a = -xd / T
-        a = limited_acceleration(a, x, xd, T, home=car.home, stroke=c.stroke, v_max=c.v_max,
-                                 a_max=c.a_max)
-        car.command(t, a)
+            self.loop.brake(t, car)
 
     def land(self, t, q, v):
         tip = self.tip_unit
-        tip.pin.engage(q)
+        tip.catch(q)
         self.phase = "latched"
-        self.armed = False
-        self.t_release = t + self.cfg.latch_delay
+        self.releaser.schedule(t)
         self.log.append({"event": "landing", "t": float(t), "unit": tip.name,
                          "tip": q[tip.rdofs].tolist(),
                          "foot": q[self.units[self.foot].rdofs].tolist()})
@@ -631,7 +464,6 @@ class RobotController:
         new = self.tip_unit
         old.release()
         self.foot = 1 - self.foot
-        self.t_release = math.inf
         self.flips += 1
         self.log.append({"event": "release", "t": float(t), "released": old.name, "new_foot": new.name,
                          "new_foot_position": q[new.rdofs].tolist(),
@@ -648,17 +480,9 @@ class RobotController:
         y0 = np.array([float(q[self.tip_unit.rdofs[0]] - q[unit.rdofs[0]]), float(q[unit.rdofs[0]]), 0.0, 0.0])
         self.designs.append(dataclasses.replace(d, y0=y0, foot=unit.name, t=float(t)))
 
-    def lock_g(self, t, q, v) -> float:
-        """Lean of the new foot while it swings on its pin (+-1 when pointing down)."""
-        if self.phase != "swing":
-            return 1.0
-        ang = self.lean(q)
-        return ang if abs(ang) < 90.0 else math.copysign(90.0, ang)
-
     def lock(self, t, q, v):
         new = self.units[self.foot]
-        new.clamp_here(t, q)
-        self.carriages.append(new.carriage)
+        self.carriages.append(new.clamp_here(t, q))
         if self.cfg.new_foot_lock == "wrist":
             sgn = 1.0 if new is self.units[0] else -1.0
             new.start_wrist(t, self.cfg.wrist_time, self.cfg.wrist_lean_deg, sgn)
@@ -694,13 +518,8 @@ class RobotController:
                 self._reuse_design(t, q, new)
 
     def events(self, t_end: float) -> list:
-        n = int(math.floor(t_end * self.cfg.sample_rate + 1e-9))
-        T = 1.0 / self.cfg.sample_rate
-        evs = [StateEvent(self.landing_g, self.land, direction=-1, name="landing"),
-               StateEvent(self.release_g, self.release, direction=1, name="release"),
-               StateEvent(self.lock_g, self.lock, direction=0, name="lock")]
-        evs += [TimeEvent(k * T, self.sample, project=False, name="sample") for k in range(1, n + 1)]
-        return evs
+        evs = [self.catch.event(), self.releaser.event(), self.ratchet.event()]
+        return evs + self.loop.events(t_end, self.sample)
 
 
 # ----------------------------------------------------------------------------- the model
@@ -715,7 +534,8 @@ def build(cfg: FlippingRobot):
     sec = Section.rectangle(cfg.thickness, cfg.width)
     body = m.add_mesh(mesh, material=mat, name="strip", section=sec)
     n0, n1 = int(body.node_set("start")[0]), int(body.node_set("end")[0])
-    units = [_FootUnit(m, n0, "A"), _FootUnit(m, n1, "B")]
+    limits = DriveLimits(cfg.stroke, cfg.v_max, cfg.a_max)
+    units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
     m.set_gravity([0.0, -cfg.g])
     m.finalize()
     # bending modes of the strip clamped at A (constant part, no gravity): the scalar problem
@@ -797,26 +617,6 @@ class _Power:
         self.rows.append((st.t, st.q.copy(), *self.forces(st.t, st.q, st.v, st.lam), tag))
 
 
-class _EventFilter:
-    """Results writer proxy: controller samples are not stored as events."""
-
-    def __init__(self, writer):
-        self.w = writer
-
-    def begin(self, *a, **k):
-        return self.w.begin(*a, **k)
-
-    def append(self, *a, **k):
-        return self.w.append(*a, **k)
-
-    def add_event(self, rec):
-        if rec.name != "sample":
-            self.w.add_event(rec)
-
-    def finish(self, *a, **k):
-        return self.w.finish(*a, **k)
-
-
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
                    reduced: bool = False):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
@@ -867,7 +667,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         q_init, v_init = m.initial_state()
         Cq_init = m.constraint_jacobian(0.0, q_init)
         pw.rows.append(None)
-    w = _EventFilter(writer) if writer is not None else None
+    w = SampleEventFilter(writer) if writer is not None else None
     sol = simulate(ctl.design_system if reduced else m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent")
