@@ -49,6 +49,21 @@ def main(argv: list[str]) -> dict:
                                                  - c.home))) for c in ctl.carriages)}
     if not reduced:
         res["energy_balance"] = energy_balance(m, sol, rows)
+    # after the last foot change: how far ahead of the standing foot the free end got, and how
+    # low it came while ahead (a landing ahead needs the height to reach 0 there)
+    t_last = max([e["t"] for e in ctl.log if e["event"] in ("lock", "wrist")] or [0.0])
+    foot = ctl.units[ctl.foot]
+    tip = ctl.tip_unit
+    sel = sol.t > t_last + 0.05
+    if np.any(sel):
+        dx = q[sel, tip.rdofs[0]] - q[sel, foot.rdofs[0]]
+        hy = q[sel, tip.rdofs[1]] - cfg.floor
+        ahead = dx > 0
+        res["after_last_lock"] = {"t_from": t_last, "max_ahead_m": float(dx.max()),
+                                  "min_height_ahead_m": float(hy[ahead].min()) if ahead.any() else None,
+                                  "min_height_m": float(hy.min()), "max_height_m": float(hy.max())}
+    np.savez_compressed(out.replace(".json", ".npz"), t=sol.t, A=q[:, np.r_[A.rdofs, A.gdofs]],
+                        B=q[:, np.r_[B.rdofs, B.gdofs]])
     with open(out, "w") as f:
         json.dump(res, f, indent=1, default=float)
     print(json.dumps({k: res[k] for k in ("flips", "landings", "t_final", "status", "wall_s")},

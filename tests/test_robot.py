@@ -245,3 +245,31 @@ def test_walking_run_keeps_limits_and_energy(walking):
     assert np.max(sol.energy) < 1.0          # no integrator spike (cf. docs/robot.md)
     eb = energy_balance(m, sol, rows)
     assert abs(eb["residual_relative"]) < 0.02, eb
+
+
+def test_walking_run_is_the_one_before_the_refactoring(walking):
+    """The robot built from the library parts (constraints/drives, floor_contact,
+    control/sampled, constraints/latch_rules) and read from examples/flipping_robot.toml
+    reproduces the run of the monolithic robot.py it replaced (commit 6881795, reference in
+    tests/data): the same events at the same times (event location 1e-9 s), the same
+    landing points, final positions and energy terms to round-off."""
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parent
+    ref = json.loads((root / "data" / "robot_walking_reference.json").read_text())
+    cfg, m, ctl, sol, rows, wrist = walking
+    assert FlippingRobot.from_scenario(root.parent / "examples" / "flipping_robot.toml",
+                                       **ref["config"]) == cfg
+    assert [e["event"] for e in ctl.log] == [e["event"] for e in ref["events"]]
+    for e, r in zip(ctl.log, ref["events"]):
+        assert e["t"] == pytest.approx(r["t"], abs=1e-8)
+        for k in ("tip", "foot", "new_foot_position", "foot_position"):
+            if k in r:
+                assert np.allclose(e[k], r[k], atol=1e-8), (k, e, r)
+    A, B = ctl.units
+    assert np.allclose(sol.q[-1, A.rdofs], ref["final_A"], atol=1e-7)
+    assert np.allclose(sol.q[-1, B.rdofs], ref["final_B"], atol=1e-7)
+    eb = energy_balance(m, sol, rows)
+    for k in ("delta_energy", "work_constraints_drive", "dissipated_structural", "work_drag_and_floor",
+              "impact_jumps"):
+        assert eb[k] == pytest.approx(ref["energy_balance"][k], rel=1e-6, abs=1e-9), k

@@ -20,9 +20,12 @@ _HELP = ("Reproduce one of the seed's examples with figures, results files and a
 @click.option("--controller", type=click.Choice(["designed", "heuristic"]), default=None,
               help="flipping-robot: controller designed on the reduced state equation (default) "
                    "or the heuristic self-excitation law.")
+@click.option("--compare-reduced", is_flag=True, default=None,
+              help="flipping-robot: also run the Craig-Bampton robot in the closed loop and "
+                   "compare flips, landing times and positions.")
 @click.option("--progress/--no-progress", default=None, help="Progress bars (default: on a terminal).")
 def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | None, quick: bool,
-              controller: str | None, progress: bool | None) -> None:
+              controller: str | None, progress: bool | None, compare_reduced: bool | None = None) -> None:
     fn = get(name)
     mod = __import__(fn.__module__, fromlist=["_"])
     cfg = mod.FallingPlate.from_scenario(scenario) if name == "falling-plate" else None
@@ -34,14 +37,16 @@ def reproduce(name: str, out: str | None, scenario: str | None, t_end: float | N
             cfg.snapshot_times = [s for s in cfg.snapshot_times if s <= t_end] or [0.0, t_end]
         if quick:
             cfg.context = False
-    if controller is not None and name != "flipping-robot":
-        raise click.UsageError("--controller applies to flipping-robot only")
+    if (controller is not None or compare_reduced) and name != "flipping-robot":
+        raise click.UsageError("--controller and --compare-reduced apply to flipping-robot only")
     if name == "falling-plate":
         fn(out or f"out/{name}", config=cfg, progress=progress, log=click.echo)
     elif name == "flipping-robot":
-        if scenario is not None or quick:
-            raise click.UsageError("--scenario and --quick do not apply to flipping-robot")
-        rcfg = mod.FlippingRobot()
+        if quick:
+            raise click.UsageError("--quick does not apply to flipping-robot")
+        rcfg = mod.FlippingRobot.from_scenario(scenario)
+        if compare_reduced:
+            rcfg.compare_reduced = True
         if controller is not None:
             rcfg.controller = controller
         if t_end is not None:

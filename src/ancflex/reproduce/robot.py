@@ -65,6 +65,9 @@ from ..integrate import simulate
 from ..io import plots
 from ..mesh.lines import straight_line
 
+#: the built-in scenario (a copy of ``examples/flipping_robot.toml``)
+BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "flipping_robot.toml"
+
 #: the drive of the first version of this module (kept for callers): a limited carriage
 Carriage = LimitedDrive
 __all__ = [
@@ -201,6 +204,21 @@ class FlippingRobot:
     redesign_on_lock : bool
         At every new foot, linearise about that foot's own static equilibrium (clamped at its
         lock angle) and place the same poles there (otherwise keep the upright gains).
+    nu : float
+        Poisson's ratio of the material (not used by the planar cable; kept for the scenario's
+        material table).
+    compare_reduced : bool
+        Also run the Craig-Bampton robot (``design_modes``) in the same closed loop and
+        compare flips, landing times and positions (``summary.json``, ``reduced_comparison``;
+        ``robot_reduced.png``).
+    latched_push : float
+        While the caught end is latched (phase 3), the old foot's carriage moves this far
+        [m] towards the caught end (a PD track of the target, ``push_frequency``, through the
+        drive limiter) before the release: the arch is compressed, the caught end stands
+        steeper and the release recoils harder.  0 (default): the carriage brakes and holds.
+        Part of the seed-hardware search (``docs/robot.md``).
+    push_frequency : float
+        Natural frequency [Hz] of that track (damping ratio 0.9).
     """
 
     length: float = 0.35
@@ -244,6 +262,140 @@ class FlippingRobot:
     carriage_poles: tuple = (1.5, 1.5)
     design_modes: int = 3
     redesign_on_lock: bool = True
+    nu: float = 0.33
+    compare_reduced: bool = False
+    latched_push: float = 0.0
+    push_frequency: float = 1.5
+
+    @classmethod
+    def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
+        """Parameters from a flipping-robot scenario file (default: the built-in copy of
+        ``examples/flipping_robot.toml``).  The file is validated by the scenario loader first
+        (strict keys); then every value the robot cannot take raises a
+        :class:`~ancflex.errors.ScenarioError` naming the key."""
+        from ..scenarios import load_scenario
+        sc = load_scenario(Path(path) if path is not None else BUILTIN)
+        kw = _config_from_scenario(sc)
+        kw.update(overrides)
+        return cls(**kw)
+
+
+def _config_from_scenario(sc) -> dict:
+    """:class:`FlippingRobot` fields from a validated :class:`~ancflex.scenarios.Scenario`."""
+    from ..errors import ScenarioError
+    from ..model import Model
+    from ..scenarios.dynamics import _dynamics
+    from ..scenarios.robot import drive_unit_node
+    from ..scenarios.schema import Table
+    S = sc.sections
+    if sc.dim != 2:
+        raise ScenarioError("model.dim", "the flipping robot is planar: dim = 2")
+    if len(sc.bodies) != 1 or sc.bodies[0]["type"] != "cable":
+        raise ScenarioError("bodies", "the flipping robot is one [[bodies]] entry of type 'cable'")
+    b = sc.bodies[0]
+    key = b["key"]
+    sec, prm = b["params"].get("section"), b["params"]
+    if sec is None or sec.shape != "rectangle":
+        raise ScenarioError(key + ".section", "give the strip's section as {shape = 'rectangle', b = thickness, h = width}")
+    if prm.get("mean_axial_strain") or prm.get("quadrature", 5) != 5:
+        raise ScenarioError(key + ".quadrature", "the robot uses the cable defaults (quadrature 5, "
+                            "mean_axial_strain false)")
+    mesh = b["mesh"]
+    start = mesh.coords[mesh.node_sets["start"][0], 0]
+    end = mesh.coords[mesh.node_sets["end"][0], 0]
+    length = float(np.linalg.norm(end - start))
+    if abs(end[0] - start[0]) > 1e-12 * length or end[1] <= start[1]:
+        raise ScenarioError(key + ".direction", "the strip starts upright: direction = [0, 1]")
+    if start[0] != 0.0:
+        raise ScenarioError(key + ".start", "the foot starts at x = 0: start = [0, floor height]")
+    mat = sc.materials[b["material"]]
+    kw = {"length": length, "thickness": sec.dims[0], "width": sec.dims[1], "E": mat.E, "rho": mat.rho,
+          "nu": mat.nu, "elements": int(len(mesh.blocks[0].nodes))}
+    g = sc.loads["gravity"]
+    if g is None or g[0] != 0.0 or not g[1] < 0:
+        raise ScenarioError("loads.gravity", "the robot needs gravity downwards: [0, -g]")
+    kw["g"] = -g[1]
+    dyn = S.get("dynamics") or {}
+    if not dyn:
+        raise ScenarioError("dynamics", "give t_end, h (and rho_inf) in a [dynamics] table")
+    if dyn["t0"] != 0.0:
+        raise ScenarioError("dynamics.t0", "the robot starts at t = 0")
+    if dyn["start"] != "consistent":
+        raise ScenarioError("dynamics.start", "the robot restarts at every sample: only 'consistent' "
+                            "is stable (docs/robot.md, integrator note)")
+    defaults = _dynamics(Table({"t_end": dyn["t_end"], "h": dyn["h"]}, "dynamics"))
+    for k in ("newton", "rtol", "atol", "maxiter", "min_step", "linear_solver"):
+        if dyn[k] != defaults[k]:
+            raise ScenarioError(f"dynamics.{k}", f"the robot uses the integrator's default ({defaults[k]!r})")
+    kw.update(t_end=dyn["t_end"], h=dyn["h"], rho_inf=dyn["rho_inf"])
+    damp = S.get("damping") or {}
+    if damp.get("alpha") or damp.get("beta"):
+        raise ScenarioError("damping", "the robot's structural damping is robot.damping_ratio "
+                            "(Rayleigh beta from the first clamped mode); leave [damping] out")
+    drags = S.get("drag") or []
+    if len(drags) > 1:
+        raise ScenarioError("drag[1]", "one [[drag]] entry (on the strip)")
+    if drags:
+        d = drags[0]
+        if d["body"] != b["name"]:
+            raise ScenarioError(d["key"] + ".body", f"must be the strip '{b['name']}'")
+        if d["width"] != kw["width"]:
+            raise ScenarioError(d["key"] + ".width", f"must be the strip's width (section h = {kw['width']})")
+        if d["n_points"] != 4:
+            raise ScenarioError(d["key"] + ".n_points", "the robot uses 4")
+        kw.update(drag_cd=d["cd"], rho_air=d["rho_air"])
+    else:
+        kw["drag_cd"] = 0.0
+    floors = S.get("floor_contacts") or []
+    if len(floors) > 1:
+        raise ScenarioError("floor_contacts[1]", "one floor")
+    if floors:
+        f = floors[0]
+        if f["bodies"] != [b["name"]]:
+            raise ScenarioError(f["key"] + ".bodies", f"must be ['{b['name']}']")
+        if f["axis"] not in (None, 1):
+            raise ScenarioError(f["key"] + ".axis", "the floor normal is y (1)")
+        kw.update(floor=f["height"], contact_k=f["stiffness"], contact_b=f["damping"],
+                  friction=f["friction"], friction_v_eps=f["v_eps"])
+    else:
+        kw.update(floor=float(start[1]), contact_k=0.0)
+    if float(start[1]) != kw["floor"]:
+        raise ScenarioError(key + ".start", f"the foot stands on the floor: start = [0, {kw['floor']}]")
+    units = S.get("drive_units") or []
+    if len(units) != 2:
+        raise ScenarioError("drive_units", "the robot has two [[drive_units]], one per end (the first "
+                            "is the standing foot)")
+    # the node order the robot uses: the first unit at the strip's start, the second at its end
+    probe = Model(2)
+    pb = probe.add_mesh(mesh, material=mat, name=b["name"], **prm)
+    ends = (int(pb.node_set("start")[0]), int(pb.node_set("end")[0]))
+    for u, want, what in zip(units, ends, ("start", "end")):
+        if drive_unit_node(probe, u) != want:
+            raise ScenarioError(u["key"] + ".nodes", f"this unit must hold the strip's {what} node")
+        if u["axis"] != 0:
+            raise ScenarioError(u["key"] + ".axis", "the carriages drive horizontally (axis = 0)")
+        for lim in ("stroke", "v_max", "a_max"):
+            if u[lim] != units[0][lim]:
+                raise ScenarioError(u["key"] + "." + lim, "both units have the same limits")
+    if [u["name"] for u in units] != ["A", "B"]:
+        raise ScenarioError(units[0]["key"] + ".name", "the units are named 'A' (start) and 'B' (end)")
+    kw.update(stroke=units[0]["stroke"], v_max=units[0]["v_max"], a_max=units[0]["a_max"])
+    ctl = S.get("controller") or {}
+    if not ctl:
+        raise ScenarioError("controller", "the robot needs a [controller] table (at least sample_rate)")
+    kw.update(controller=ctl["type"], sample_rate=ctl["sample_rate"], growth_rate=ctl["growth_rate"],
+              carriage_poles=tuple(ctl["carriage_poles"]), design_modes=ctl["design_modes"],
+              redesign_on_lock=ctl["redesign_on_lock"], gain=ctl["gain"], kp=ctl["kp"], kd=ctl["kd"])
+    if S.get("latch_rules"):
+        kw.update({k: S["latch_rules"][k] for k in ("landing_side", "arm_height", "latch_delay",
+                                                     "new_foot_lock", "max_flips", "latched_push",
+                                                     "push_frequency")})
+    if S.get("wrist"):
+        kw.update(wrist_time=S["wrist"]["time"], wrist_lean_deg=S["wrist"]["lean_deg"])
+    if S.get("robot"):
+        kw.update({k: S["robot"][k] for k in ("damping_ratio", "perturbation", "compare_reduced",
+                                               "frame_dt", "panel", "gif_fps")})
+    return kw
 
 
 # ----------------------------------------------------------------------------- the designed law
@@ -438,8 +590,19 @@ class RobotController:
             self.end_wrist(t, q, v)
         if self.phase == "excite" and self.flips < c.max_flips:
             self.loop.apply(t, q, v, car, self.command)
+        elif self.phase == "latched" and c.latched_push != 0.0:
+            self.loop.apply(t, q, v, car, self._push_law(q))
         else:   # brake to rest and hold
             self.loop.brake(t, car)
+
+    def _push_law(self, q):
+        """PD track of ``home + latched_push`` towards the caught end (phase 3)."""
+        c = self.cfg
+        car = self.units[self.foot].carriage
+        side = 1.0 if self._tip_ahead(0.0, q, None) >= 0 else -1.0
+        target = car.home + side * c.latched_push
+        w = 2.0 * math.pi * c.push_frequency
+        return lambda t, q, v, x, xd: w * w * (target - x) - 2.0 * 0.9 * w * xd
 
     def land(self, t, q, v):
         tip = self.tip_unit
@@ -527,7 +690,7 @@ def build(cfg: FlippingRobot):
     """The strip, its two latch units, gravity, damping and drag; returns (model, controller,
     info)."""
     from scipy.linalg import eigh
-    mat = Material(E=cfg.E, rho=cfg.rho, nu=0.33)
+    mat = Material(E=cfg.E, rho=cfg.rho, nu=cfg.nu)
     m = Model(dim=2)
     mesh = straight_line([0.0, cfg.floor], [0.0, cfg.floor + cfg.length], cfg.elements)
     # planar cable: bends about z, Iz = h b^3 / 12 with b along y: b = thickness (in plane)
@@ -751,6 +914,17 @@ def _state_at(sol, t):
     return i
 
 
+def _fmt_t(t: float) -> str:
+    """A time for a label: no trailing zeros (``9``, ``9.25``), at most 3 decimals."""
+    return f"{t:.3f}".rstrip("0").rstrip(".")
+
+
+def panel_label(k: int) -> str:
+    """``a``, ``b``, ... ``z``, ``aa``, ``ab``, ...: the k-th panel's letter(s)."""
+    letters = "abcdefghijklmnopqrstuvwxyz"
+    return letters[k] if k < 26 else panel_label(k // 26 - 1) + letters[k % 26]
+
+
 def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
     """The seed's Fig. 6: one panel per ``cfg.panel`` seconds, the strip every ``frame_dt``."""
     plt = plots._mpl()
@@ -765,9 +939,10 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             xs.append(_shape(model, body, sol.q[_state_at(sol, t)])[:, 0])
     xs = np.concatenate(xs + [allx])
     lo, hi = xs.min() - 0.03, xs.max() + 0.03
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.9 * nrow), squeeze=False)
+    # panel height from the data's aspect ratio (equal axes) plus room for the titles
+    ph = 4.2 * (cfg.length + 0.06) / (hi - lo) + 1.1
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, ph * nrow + 0.5), squeeze=False)
     cmap = plt.get_cmap("viridis")
-    letters = "abcdefghijklmnop"
     for k in range(nrow * ncol):
         ax = axes[k // ncol][k % ncol]
         if k >= npan:
@@ -786,7 +961,8 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
         evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
         note = "; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs)
-        ax.set_title(f"({letters[k]}) {t0:.0f}-{t1:.0f} s" + (f"\n{note}" if note else ""), fontsize=9)
+        ax.set_title(f"({panel_label(k)}) t = {_fmt_t(t0)}-{_fmt_t(t1)} s" + (f"\n{note}" if note else ""),
+                     fontsize=9)
         ax.set_xlim(lo, hi)
         ax.set_ylim(cfg.floor - 0.03, cfg.floor + cfg.length + 0.03)
         ax.set_aspect("equal")
@@ -830,7 +1006,7 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     axes[3].axhline(cfg.floor, color="0.3", lw=0.8)
     axes[3].set_ylabel("height [m]")
     axes[3].set_xlabel("t [s]")
-    axes[3].legend(fontsize=7, loc="upper right")
+    axes[3].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.28), ncol=2, frameon=False)
     colors = {"landing": "g", "release": "m", "lock": "c"}
     for e in ctl.log:
         for ax in axes:
@@ -868,12 +1044,80 @@ def animation(path, model, body, ctl, sol, cfg) -> Path:
         ax.set_xlim(lo, hi)
         ax.set_ylim(cfg.floor - 0.02, cfg.floor + cfg.length + 0.02)
         ax.set_aspect("equal")
-        ax.set_title(f"t = {sol.t[idx[j]]:.2f} s", fontsize=9)
+        ax.set_xlabel("X [m]", fontsize=8)
+        ax.set_ylabel("Y [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        evs = [e for e in ctl.log if e["t"] <= sol.t[idx[j]] + 1e-9]
+        last = f"; last event: {evs[-1]['event']} at {evs[-1]['t']:.2f} s" if evs else ""
+        ax.set_title(f"t = {sol.t[idx[j]]:.2f} s{last}\nend B (initial tip) blue o, end A (initial foot) red square",
+                     fontsize=8)
         return []
 
     anim = FuncAnimation(fig, frame, frames=len(times), blit=False)
     path = Path(path)
     anim.save(path, writer=PillowWriter(fps=cfg.gif_fps))
+    plt.close(fig)
+    return path
+
+
+def _landings(ctl) -> list[dict]:
+    return [{"t": e["t"], "unit": e["unit"], "x": e["tip"][0]} for e in ctl.log if e["event"] == "landing"]
+
+
+def compare_reduced(cfg: FlippingRobot, full_ctl, full_sol, *, progress=None, log=print):
+    """Run the Craig-Bampton robot (``design_modes`` fixed-interface modes, the two ends as
+    its boundary) in the same closed loop and compare it with the full run: flips, landing
+    times and positions, release/lock times.  Returns ``(table, ctl, sol)``."""
+    t0 = time.perf_counter()
+    m, ctl, body, info, sol, _ = simulate_robot(cfg, progress=progress, energy_terms=False, reduced=True)
+    wall = time.perf_counter() - t0
+    lf, lr = _landings(full_ctl), _landings(ctl)
+    rows = []
+    for k in range(max(len(lf), len(lr))):
+        a = lf[k] if k < len(lf) else None
+        b = lr[k] if k < len(lr) else None
+        rows.append({"landing": k + 1, "unit": (a or b)["unit"],
+                     "t_full": a and a["t"], "t_reduced": b and b["t"],
+                     "x_full": a and a["x"], "x_reduced": b and b["x"],
+                     "dt": a["t"] - b["t"] if a and b else None,
+                     "dx": a["x"] - b["x"] if a and b else None})
+    table = {"reduced_dof": int(ctl.design_system.ndof), "full_dof": int(full_ctl.model.ndof),
+             "design_modes": cfg.design_modes, "flips_full": full_ctl.flips, "flips_reduced": ctl.flips,
+             "landings": rows, "wall_time_reduced_s": wall, "status_reduced": sol.message,
+             "events_reduced": ctl.log}
+    log(f"reduced ({table['reduced_dof']} DOF): {ctl.flips} flip(s) in {wall:.1f} s wall; full: {full_ctl.flips}")
+    for r in rows:
+        f = lambda v, w: "  -   " if v is None else f"{v:{w}}"
+        log(f"  landing {r['landing']} ({r['unit']}): t {f(r['t_full'], '.4f')} / {f(r['t_reduced'], '.4f')} s, "
+            f"x {f(r['x_full'], '.4f')} / {f(r['x_reduced'], '.4f')} m (full / reduced)")
+    return table, ctl, sol
+
+
+def figure_reduced(path, full_ctl, full_sol, red_ctl, red_sol, cfg) -> Path:
+    """Heights of both ends, full (solid) and reduced (dashed), with the landings."""
+    plt = plots._mpl()
+    A, B = full_ctl.units
+    qr = red_ctl.design_system.expand(red_sol.q)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for ax, comp, name in ((axes[0], 1, "height [m]"), (axes[1], 0, "horizontal position [m]")):
+        for u, col in ((B, "b"), (A, "r")):
+            ax.plot(full_sol.t, full_sol.q[:, u.rdofs[comp]], col, lw=1.0,
+                    label=f"end {u.name}, full ({full_ctl.model.ndof} coordinates)")
+            ax.plot(red_sol.t, qr[:, u.rdofs[comp]], col + "--", lw=1.0,
+                    label=f"end {u.name}, reduced ({red_ctl.design_system.ndof} DOF)")
+        for e in _landings(full_ctl):
+            ax.axvline(e["t"], color="g", lw=0.8)
+        for e in _landings(red_ctl):
+            ax.axvline(e["t"], color="g", ls="--", lw=0.8)
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper left", ncol=2)
+    axes[1].set_xlabel("t [s]")
+    fig.suptitle("full vs Craig-Bampton robot in the same closed loop; landings green (solid full, "
+                 "dashed reduced)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
@@ -930,6 +1174,11 @@ def run(out="out/flipping-robot", *, config: FlippingRobot | None = None, progre
     figs = [figure_panels(out / "robot_panels.png", m, body, ctl, sol, cfg),
             figure_drive(out / "robot_drive.png", ctl, sol, cfg),
             animation(out / "robot.gif", m, body, ctl, sol, cfg)]
+    if cfg.compare_reduced:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        table, rctl, rsol = compare_reduced(cfg, ctl, sol, progress=progress, log=log)
+        summary["reduced_comparison"] = table
+        figs.append(figure_reduced(out / "robot_reduced.png", ctl, sol, rctl, rsol, cfg))
     summary["files"] = [str(p.name) for p in figs] + ["robot.h5", "summary.json"]
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     log(f"distance travelled by the foot: {summary['distance_travelled_m']:+.3f} m in {ctl.flips} flip(s); "

@@ -20,3 +20,4 @@ from . import (
     bodies_lines,  # noqa: F401  registers the cable, beam3d and net body types
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
 )
+from . import robot as _robot  # noqa: F401  registers [[floor_contacts]], [[drive_units]], [controller], ...

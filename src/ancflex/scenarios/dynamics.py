@@ -324,6 +324,8 @@ def build_run(sc: Scenario) -> Run:
     if not dyn:
         raise ScenarioError("dynamics", "this scenario has no [dynamics] table (t_end and h are "
                             "needed to run it)")
+    from .robot import refuse_controlled  # drive units and controllers: not for `run`
+    refuse_controlled(sc)
     model = build_model(sc)
     events: list = []
     latches, drives = {}, {}
