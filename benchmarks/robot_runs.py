@@ -33,9 +33,9 @@ def main(argv: list[str]) -> dict:
     cfg = FlippingRobot(**kw)
     t0 = time.perf_counter()
     m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False, energy_terms=not reduced,
-                                                   reduced=reduced)
+                                                   reduced=reduced, reduced_modes=cfg.reduced_modes)
     wall = time.perf_counter() - t0
-    q = ctl.design_system.expand(sol.q) if reduced else sol.q
+    q = ctl.simulated_system.expand(sol.q) if reduced else sol.q
     A, B = ctl.units
     res = {"config": kw, "reduced": reduced, "wall_s": wall, "status": sol.message,
            "success": bool(sol.success), "t_final": float(sol.t[-1]), "flips": ctl.flips,

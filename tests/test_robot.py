@@ -273,3 +273,19 @@ def test_walking_run_is_the_one_before_the_refactoring(walking):
     for k in ("delta_energy", "work_constraints_drive", "dissipated_structural", "work_drag_and_floor",
               "impact_jumps"):
         assert eb[k] == pytest.approx(ref["energy_balance"][k], rel=1e-6, abs=1e-9), k
+
+
+def test_reduced_robot_beside_the_full_one_while_small(tmp_path):
+    """``compare_reduced`` (the ``--compare-reduced`` option): the Craig-Bampton robot in the
+    same closed loop.  While the swing is small (first 0.5 s, |w| < 2 cm) the reduced basis
+    holds the motion, so the peak tip deflection per 0.1 s equals the full model's to 2 %;
+    no landing in either run, and the table says so."""
+    from ancflex.reproduce.robot import compare_reduced
+    cfg = FlippingRobot(t_end=0.5, growth_rate=4.0)
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False, energy_terms=False)
+    table, rctl, rsol = compare_reduced(cfg, ctl, sol, window=0.1, progress=False, log=lambda *a: None)
+    assert table["reduced_dof"] == 14 and table["full_dof"] == 52
+    assert table["flips_full"] == table["flips_reduced"] == 0 and table["landings"] == []
+    ef, er = np.array(table["envelope_full_t_w_h"]), np.array(table["envelope_reduced_t_w_h"])
+    assert ef.shape == (5, 3) == er.shape and ef[-1, 1] > 3 * ef[0, 1]          # it grew
+    assert np.allclose(er[:, 1], ef[:, 1], rtol=0.02)

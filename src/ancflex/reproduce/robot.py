@@ -211,6 +211,9 @@ class FlippingRobot:
         Also run the Craig-Bampton robot (``design_modes``) in the same closed loop and
         compare flips, landing times and positions (``summary.json``, ``reduced_comparison``;
         ``robot_reduced.png``).
+    reduced_modes : int or None
+        Fixed-interface modes of the reduced model simulated by ``compare_reduced`` (default
+        ``None``: the design model's ``design_modes``).
     latched_push : float
         While the caught end is latched (phase 3), the old foot's carriage moves this far
         [m] towards the caught end (a PD track of the target, ``push_frequency``, through the
@@ -266,6 +269,7 @@ class FlippingRobot:
     compare_reduced: bool = False
     latched_push: float = 0.0
     push_frequency: float = 1.5
+    reduced_modes: int | None = None
 
     @classmethod
     def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
@@ -394,7 +398,7 @@ def _config_from_scenario(sc) -> dict:
         kw.update(wrist_time=S["wrist"]["time"], wrist_lean_deg=S["wrist"]["lean_deg"])
     if S.get("robot"):
         kw.update({k: S["robot"][k] for k in ("damping_ratio", "perturbation", "compare_reduced",
-                                               "frame_dt", "panel", "gif_fps")})
+                                               "reduced_modes", "frame_dt", "panel", "gif_fps")})
     return kw
 
 
@@ -781,20 +785,30 @@ class _Power:
 
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False):
+                   reduced: bool = False, reduced_modes: int | None = None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
     (``design_modes``; the two end nodes are its boundary, so latches and drives act on
     physical coordinates) instead of the full model: the controller and the events see the
-    expanded full coordinates, ``solution.q`` holds the reduced ones (``red.expand``), and
-    the energy terms are not recorded.
+    expanded full coordinates, ``solution.q`` holds the reduced ones (``system.expand``, the
+    system is ``ctl.simulated_system``), and the energy terms are not recorded.
+    ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
+    (the controller is still designed on ``design_modes``).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
     events = ctl.events(cfg.t_end)
+    ctl.simulated_system = m
     if reduced:
         red = ctl.design_system
+        if reduced_modes is not None and reduced_modes != cfg.design_modes:
+            from ..reduction import ProjectionWarning, reduce
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ProjectionWarning)
+                red = reduce(m, boundary=[u.node for u in ctl.units], modes=int(reduced_modes))
+            red._initial = None        # project the initial state with the velocity field
+        ctl.simulated_system = red
         energy_terms = False
 
         def expanded(fn):
@@ -831,7 +845,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         Cq_init = m.constraint_jacobian(0.0, q_init)
         pw.rows.append(None)
     w = SampleEventFilter(writer) if writer is not None else None
-    sol = simulate(ctl.design_system if reduced else m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+    sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent")
     if energy_terms:
@@ -1031,7 +1045,7 @@ def animation(path, model, body, ctl, sol, cfg) -> Path:
     idx = [_state_at(sol, t) for t in times]
     xs = np.concatenate([_shape(model, body, sol.q[i])[:, 0] for i in idx[::5]])
     lo, hi = xs.min() - 0.05, xs.max() + 0.05
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 3.0))
 
     def frame(j):
         ax.cla()
@@ -1064,14 +1078,31 @@ def _landings(ctl) -> list[dict]:
     return [{"t": e["t"], "unit": e["unit"], "x": e["tip"][0]} for e in ctl.log if e["event"] == "landing"]
 
 
-def compare_reduced(cfg: FlippingRobot, full_ctl, full_sol, *, progress=None, log=print):
+def compare_reduced(cfg: FlippingRobot, full_ctl, full_sol, *, window: float = 0.5, progress=None,
+                    log=print):
     """Run the Craig-Bampton robot (``design_modes`` fixed-interface modes, the two ends as
     its boundary) in the same closed loop and compare it with the full run: flips, landing
-    times and positions, release/lock times.  Returns ``(table, ctl, sol)``."""
+    times and positions, and the envelope (peak horizontal tip deflection and lowest tip
+    height per ``window`` seconds before the first landing).  Returns ``(table, ctl, sol)``."""
     t0 = time.perf_counter()
-    m, ctl, body, info, sol, _ = simulate_robot(cfg, progress=progress, energy_terms=False, reduced=True)
+    m, ctl, body, info, sol, _ = simulate_robot(cfg, progress=progress, energy_terms=False, reduced=True,
+                                                reduced_modes=cfg.reduced_modes)
     wall = time.perf_counter() - t0
     lf, lr = _landings(full_ctl), _landings(ctl)
+    A, B = full_ctl.units
+    qr = ctl.simulated_system.expand(sol.q)
+
+    def envelope(tt, q):
+        """Peak |tip - foot| (horizontal) and lowest tip height per window, before the first
+        landing of either run (the same foot stands in both)."""
+        t_stop = min([e["t"] for e in lf[:1] + lr[:1]] or [cfg.t_end])
+        rows = []
+        for a in np.arange(0.0, t_stop, window):
+            sel = (tt >= a) & (tt < min(a + window, t_stop))
+            if sel.any():
+                rows.append([float(a), float(np.max(np.abs(q[sel, B.rdofs[0]] - q[sel, A.rdofs[0]]))),
+                             float(np.min(q[sel, B.rdofs[1]]) - cfg.floor)])
+        return rows
     rows = []
     for k in range(max(len(lf), len(lr))):
         a = lf[k] if k < len(lf) else None
@@ -1081,8 +1112,11 @@ def compare_reduced(cfg: FlippingRobot, full_ctl, full_sol, *, progress=None, lo
                      "x_full": a and a["x"], "x_reduced": b and b["x"],
                      "dt": a["t"] - b["t"] if a and b else None,
                      "dx": a["x"] - b["x"] if a and b else None})
-    table = {"reduced_dof": int(ctl.design_system.ndof), "full_dof": int(full_ctl.model.ndof),
-             "design_modes": cfg.design_modes, "flips_full": full_ctl.flips, "flips_reduced": ctl.flips,
+    table = {"reduced_dof": int(ctl.simulated_system.ndof),
+             "envelope_full_t_w_h": envelope(full_sol.t, full_sol.q),
+             "envelope_reduced_t_w_h": envelope(sol.t, qr), "full_dof": int(full_ctl.model.ndof),
+             "design_modes": cfg.design_modes, "simulated_modes": cfg.reduced_modes or cfg.design_modes,
+             "flips_full": full_ctl.flips, "flips_reduced": ctl.flips,
              "landings": rows, "wall_time_reduced_s": wall, "status_reduced": sol.message,
              "events_reduced": ctl.log}
     log(f"reduced ({table['reduced_dof']} DOF): {ctl.flips} flip(s) in {wall:.1f} s wall; full: {full_ctl.flips}")
@@ -1097,14 +1131,14 @@ def figure_reduced(path, full_ctl, full_sol, red_ctl, red_sol, cfg) -> Path:
     """Heights of both ends, full (solid) and reduced (dashed), with the landings."""
     plt = plots._mpl()
     A, B = full_ctl.units
-    qr = red_ctl.design_system.expand(red_sol.q)
+    qr = red_ctl.simulated_system.expand(red_sol.q)
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     for ax, comp, name in ((axes[0], 1, "height [m]"), (axes[1], 0, "horizontal position [m]")):
         for u, col in ((B, "b"), (A, "r")):
             ax.plot(full_sol.t, full_sol.q[:, u.rdofs[comp]], col, lw=1.0,
                     label=f"end {u.name}, full ({full_ctl.model.ndof} coordinates)")
             ax.plot(red_sol.t, qr[:, u.rdofs[comp]], col + "--", lw=1.0,
-                    label=f"end {u.name}, reduced ({red_ctl.design_system.ndof} DOF)")
+                    label=f"end {u.name}, reduced ({red_ctl.simulated_system.ndof} DOF)")
         for e in _landings(full_ctl):
             ax.axvline(e["t"], color="g", lw=0.8)
         for e in _landings(red_ctl):

@@ -26,7 +26,8 @@ key); absent tables give empty values, so other scenarios are unaffected.
     ``time`` [s], ``lean_deg`` [deg] (only with ``new_foot_lock = "wrist"``).
 ``[robot]``
     ``damping_ratio`` (first clamped mode, sets Rayleigh beta), ``perturbation`` [m/s],
-    ``compare_reduced`` (also run the Craig-Bampton closed loop), ``frame_dt``, ``panel``
+    ``compare_reduced`` (also run the Craig-Bampton closed loop), ``reduced_modes`` (its
+    fixed-interface modes, default ``controller.design_modes``), ``frame_dt``, ``panel``
     [s], ``gif_fps`` (figures).
 
 Controlled scenarios (``[[drive_units]]``, ``[controller]``) are run by ``ancflex reproduce
@@ -127,6 +128,7 @@ def _robot(t: Table) -> dict:
     return {"damping_ratio": t.get("damping_ratio", float, 0.005, check=non_negative),
             "perturbation": t.get("perturbation", float, 0.05),
             "compare_reduced": t.get("compare_reduced", bool, False),
+            "reduced_modes": t.get("reduced_modes", int, None, check=at_least(1)),
             "frame_dt": t.get("frame_dt", float, 0.05, check=positive),
             "panel": t.get("panel", float, 1.0, check=positive),
             "gif_fps": t.get("gif_fps", int, 20, check=at_least(1))}
