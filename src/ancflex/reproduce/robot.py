@@ -1132,7 +1132,7 @@ def figure_reduced(path, full_ctl, full_sol, red_ctl, red_sol, cfg) -> Path:
     plt = plots._mpl()
     A, B = full_ctl.units
     qr = red_ctl.simulated_system.expand(red_sol.q)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
     for ax, comp, name in ((axes[0], 1, "height [m]"), (axes[1], 0, "horizontal position [m]")):
         for u, col in ((B, "b"), (A, "r")):
             ax.plot(full_sol.t, full_sol.q[:, u.rdofs[comp]], col, lw=1.0,
@@ -1145,7 +1145,7 @@ def figure_reduced(path, full_ctl, full_sol, red_ctl, red_sol, cfg) -> Path:
             ax.axvline(e["t"], color="g", ls="--", lw=0.8)
         ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, loc="upper left", ncol=2)
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.2), ncol=2, frameon=False)
     axes[1].set_xlabel("t [s]")
     fig.suptitle("full vs Craig-Bampton robot in the same closed loop; landings green (solid full, "
                  "dashed reduced)", fontsize=9)
