@@ -263,9 +263,13 @@ def test_walking_run_is_the_one_before_the_refactoring(walking):
     assert [e["event"] for e in ctl.log] == [e["event"] for e in ref["events"]]
     for e, r in zip(ctl.log, ref["events"]):
         assert e["t"] == pytest.approx(r["t"], abs=1e-8)
-        for k in ("tip", "foot", "new_foot_position", "foot_position"):
-            if k in r:
-                assert np.allclose(e[k], r[k], atol=1e-8), (k, e, r)
+        for k, val in r.items():
+            if isinstance(val, list):            # positions
+                assert np.allclose(e[k], val, atol=1e-8), (k, e, r)
+            elif isinstance(val, str):           # unit names
+                assert e[k] == val, (k, e, r)
+            elif k != "t":                       # angles [deg]
+                assert e[k] == pytest.approx(val, abs=1e-6), (k, e, r)
     A, B = ctl.units
     assert np.allclose(sol.q[-1, A.rdofs], ref["final_A"], atol=1e-7)
     assert np.allclose(sol.q[-1, B.rdofs], ref["final_B"], atol=1e-7)
