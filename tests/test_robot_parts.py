@@ -227,6 +227,7 @@ def test_run_refuses_the_controlled_scenario():
     from ancflex.scenarios import build_run, load_scenario
     with pytest.raises(ScenarioError, match="reproduce flipping-robot"):
         build_run(load_scenario(EXAMPLE))
+    assert build_run(load_scenario(EXAMPLE), controlled_ok=True).model.ndof == 52   # `ancflex check`
 
 
 def test_floor_contacts_table_builds_a_floor_for_any_scenario(tmp_path):

@@ -42,7 +42,7 @@ def check(scenario: str) -> None:
     sc = load_scenario(scenario)
     # with a [dynamics] table, also build latches, drives, drag and their events
     if sc.sections.get("dynamics"):
-        r = build_run(sc)
+        r = build_run(sc, controlled_ok=True)      # robot scenarios: validated, run by reproduce
         model, system = r.model, r.system
     else:
         model = build_model(sc)

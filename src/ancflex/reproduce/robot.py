@@ -8,34 +8,31 @@ pin holds the position and leaves the rotation free, the catch is inelastic); a 
 later the lower latch opens (phase 4) and the strip, now standing on its former tip, is
 excited again from there.  Repeated, the strip moves end over end like a floor gymnast.
 
-What the seed leaves open is a documented field of :class:`FlippingRobot`; the choices and
-the reasons are in ``docs/robot.md``.  The mechanism on the new foot is our assumption (the
-seed only says the inverted strip "is excited again"): **every latch is a clamp-and-drive
-unit like the first one**.  The tip pin is caught as a pin (position fixed, rotation free);
-when the old foot is released (phase 4) the new latch also locks the rotation (at the angle
-the tip has then; an inelastic lock of the rotation, energy loss recorded), a wrist in the
-latch turns the clamped end upright (a prescribed rest-to-rest turn, ``wrist_time``), and its
-own carriage takes over the self-excitation with the law designed again on the upright
-strip.  The free end then lands ahead of the new foot again: the robot keeps flipping.
+The robot is a scenario, ``examples/flipping_robot.toml`` (:meth:`FlippingRobot.from_scenario`;
+every value the seed leaves open is a documented field of :class:`FlippingRobot`, the
+choices and the reasons are in ``docs/robot.md``), and it is assembled from library parts:
 
-Drive and controller
---------------------
-The carriage position is a C1 piecewise-quadratic trajectory: at each sample time ``t_k``
-(``sample_rate``, a DSP) the controller reads the state and holds an acceleration ``a_k``
-until the next sample (zero-order hold), so position and velocity are continuous and the
-acceleration is piecewise constant.  The integrator steps exactly onto every sample time
-(time events) and restarts consistently there.  The law is
+* :class:`~ancflex.constraints.drives.ClampDrive` units at both ends (a pin catch and a clamp
+  on a :class:`~ancflex.constraints.drives.LimitedDrive` ball-screw carriage with stroke,
+  velocity and acceleration limits);
+* :class:`~ancflex.floor_contact.FloorContact` (penalty floor with Coulomb friction);
+* a zero-order-hold :class:`~ancflex.control.sampled.SampledLoop` at ``sample_rate`` that
+  drives the standing foot's carriage with the designed output feedback
+  (:func:`design_controller`) or the heuristic saturated velocity feedback, through the drive
+  limiter (the limits hold exactly);
+* the latch rules of :mod:`ancflex.constraints.latch_rules` (catch on the floor, delayed
+  release, ratchet), located state events.
 
-``a = sat(-gain * w_dot) - kp (x - x_home) - kd x_dot``,
-
-``w_dot`` the horizontal velocity of the tip relative to the carriage: the base acceleration
-opposite to the relative velocity makes the inertial load ``-m a`` do positive work on the
-relative motion (velocity feedback of the first mode; the weak PD term keeps the carriage near
-the centre of its stroke).  Then the acceleration, velocity and stroke limits are enforced
-exactly: the acceleration is clipped to ``a_max``, to keep ``|x_dot| <= v_max`` at the end of
-the sample, and so that the carriage can still stop inside the stroke by braking at
-``a_max`` (then it never leaves the stroke).  After a landing the carriage of the old foot
-brakes to rest and holds.
+The mechanism on the new foot is our assumption (the seed only says the inverted strip "is
+excited again"): **every latch is a clamp-and-drive unit like the first one**.  The tip pin is
+caught as a pin (position fixed, rotation free); when the old foot is released (phase 4) the
+new latch also locks the rotation (at the angle the tip has then; an inelastic lock of the
+rotation, energy loss recorded), and by default (``new_foot_lock = "wrist"``, not seed
+hardware) a wrist in the latch turns the clamped end upright (a prescribed rest-to-rest turn,
+``wrist_time``) before its own carriage takes over the self-excitation with the law designed
+again on the upright strip.  The free end then lands ahead of the new foot again: the robot
+keeps flipping.  With the seed's hardware only (``"landing"``, ``"vertical"``, also with
+``latched_push``) it flips once; ``docs/robot.md`` has the search and the numbers.
 """
 from __future__ import annotations
 

@@ -317,15 +317,20 @@ def _event_object(model: Model, ev: dict, nodes, action, name: str):
     return _state_event(model, ev, nodes, action, name)
 
 
-def build_run(sc: Scenario) -> Run:
+def build_run(sc: Scenario, *, controlled_ok: bool = False) -> Run:
     """Build the model of ``sc`` with latches, drives, damping, drag and initial velocities,
-    and the events and integrator options of its ``[dynamics]`` table."""
+    and the events and integrator options of its ``[dynamics]`` table.
+
+    A scenario with a controller (``[[drive_units]]``, ``[controller]``, ...) is refused
+    unless ``controlled_ok`` (``ancflex check`` only validates it): the run here has no
+    controller (``ancflex reproduce flipping-robot --scenario FILE`` runs it)."""
     dyn = sc.sections.get("dynamics") or {}
     if not dyn:
         raise ScenarioError("dynamics", "this scenario has no [dynamics] table (t_end and h are "
                             "needed to run it)")
     from .robot import refuse_controlled  # drive units and controllers: not for `run`
-    refuse_controlled(sc)
+    if not controlled_ok:
+        refuse_controlled(sc)
     model = build_model(sc)
     events: list = []
     latches, drives = {}, {}
