@@ -208,6 +208,9 @@ class FlippingRobot:
         Also run the Craig-Bampton robot (``design_modes``) in the same closed loop and
         compare flips, landing times and positions (``summary.json``, ``reduced_comparison``;
         ``robot_reduced.png``).
+    redesign_growth_rate : float or None
+        Growth rate [1/s] placed at every later foot (the redesigns); ``None`` (default):
+        ``growth_rate``.
     reduced_modes : int or None
         Fixed-interface modes of the reduced model simulated by ``compare_reduced`` (default
         ``None``: the design model's ``design_modes``).
@@ -267,6 +270,7 @@ class FlippingRobot:
     latched_push: float = 0.0
     push_frequency: float = 1.5
     reduced_modes: int | None = None
+    redesign_growth_rate: float | None = None
 
     @classmethod
     def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
@@ -385,6 +389,7 @@ def _config_from_scenario(sc) -> dict:
     if not ctl:
         raise ScenarioError("controller", "the robot needs a [controller] table (at least sample_rate)")
     kw.update(controller=ctl["type"], sample_rate=ctl["sample_rate"], growth_rate=ctl["growth_rate"],
+              redesign_growth_rate=ctl["redesign_growth_rate"],
               carriage_poles=tuple(ctl["carriage_poles"]), design_modes=ctl["design_modes"],
               redesign_on_lock=ctl["redesign_on_lock"], gain=ctl["gain"], kp=ctl["kp"], kd=ctl["kd"])
     if S.get("latch_rules"):
@@ -491,7 +496,10 @@ def design_controller(cfg: FlippingRobot, system, model: Model, foot: ClampDrive
     osc = ev[ev.imag > 1e-6]
     w1 = complex(osc[np.argmin(np.abs(osc))])
     sc, wc = cfg.carriage_poles
-    targets = [complex(cfg.growth_rate, w1.imag), complex(-sc, wc)]
+    growth = cfg.growth_rate
+    if t > 0.0 and cfg.redesign_growth_rate is not None:      # a later foot
+        growth = cfg.redesign_growth_rate
+    targets = [complex(growth, w1.imag), complex(-sc, wc)]
     # start: velocity feedback of w and a PD on the carriage near the targets (clear pairing)
     K0 = np.array([[0.0, sc * sc + wc * wc, 2.0, 2.0 * sc]])
     d = place_output_feedback(lin.to_control(), targets, K0, dt=1.0 / cfg.sample_rate)

@@ -17,7 +17,8 @@ key); absent tables give empty values, so other scenarios are unaffected.
 ``[controller]``
     ``type`` = "designed" | "heuristic", ``sample_rate`` [Hz] (zero-order hold), designed:
     ``growth_rate`` [1/s], ``carriage_poles`` = [sigma, omega] [1/s], ``design_modes``,
-    ``redesign_on_lock``; heuristic: ``gain`` [1/s], ``kp`` [1/s^2], ``kd`` [1/s].
+    ``redesign_on_lock``, ``redesign_growth_rate`` (at later feet; default ``growth_rate``);
+    heuristic: ``gain`` [1/s], ``kp`` [1/s^2], ``kd`` [1/s].
 ``[latch_rules]``
     ``landing_side`` (-1, 0, 1), ``arm_height`` [m], ``latch_delay`` [s], ``new_foot_lock``
     = "wrist" | "landing" | "vertical", ``max_flips``, ``latched_push`` [m] (the old foot's
@@ -91,6 +92,7 @@ def _controller(t: Table) -> dict:
     return {"type": t.get("type", str, "designed", choices=("designed", "heuristic")),
             "sample_rate": t.get("sample_rate", float, check=positive),
             "growth_rate": t.get("growth_rate", float, 1.5, check=positive),
+            "redesign_growth_rate": t.get("redesign_growth_rate", float, None, check=positive),
             "carriage_poles": t.get("carriage_poles", ("vector", 2), [1.5, 1.5], check=_pair),
             "design_modes": t.get("design_modes", int, 3, check=at_least(1)),
             "redesign_on_lock": t.get("redesign_on_lock", bool, True),
