@@ -245,3 +245,51 @@ def test_walking_run_keeps_limits_and_energy(walking):
     assert np.max(sol.energy) < 1.0          # no integrator spike (cf. docs/robot.md)
     eb = energy_balance(m, sol, rows)
     assert abs(eb["residual_relative"]) < 0.02, eb
+
+
+def test_walking_run_is_the_one_before_the_refactoring(walking):
+    """The robot built from the library parts (constraints/drives, floor_contact,
+    control/sampled, constraints/latch_rules) and read from examples/flipping_robot.toml
+    reproduces the run of the monolithic robot.py it replaced (commit 6881795, reference in
+    tests/data): the same events at the same times (event location 1e-9 s), the same
+    landing points, final positions and energy terms to round-off."""
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parent
+    ref = json.loads((root / "data" / "robot_walking_reference.json").read_text())
+    cfg, m, ctl, sol, rows, wrist = walking
+    assert FlippingRobot.from_scenario(root.parent / "examples" / "flipping_robot.toml",
+                                       **ref["config"]) == cfg
+    assert [e["event"] for e in ctl.log] == [e["event"] for e in ref["events"]]
+    for e, r in zip(ctl.log, ref["events"]):
+        assert e["t"] == pytest.approx(r["t"], abs=1e-8)
+        for k, val in r.items():
+            if isinstance(val, list):            # positions
+                assert np.allclose(e[k], val, atol=1e-8), (k, e, r)
+            elif isinstance(val, str):           # unit names
+                assert e[k] == val, (k, e, r)
+            elif k != "t":                       # angles [deg]
+                assert e[k] == pytest.approx(val, abs=1e-6), (k, e, r)
+    A, B = ctl.units
+    assert np.allclose(sol.q[-1, A.rdofs], ref["final_A"], atol=1e-7)
+    assert np.allclose(sol.q[-1, B.rdofs], ref["final_B"], atol=1e-7)
+    eb = energy_balance(m, sol, rows)
+    for k in ("delta_energy", "work_constraints_drive", "dissipated_structural", "work_drag_and_floor",
+              "impact_jumps"):
+        assert eb[k] == pytest.approx(ref["energy_balance"][k], rel=1e-6, abs=1e-9), k
+
+
+def test_reduced_robot_beside_the_full_one_while_small(tmp_path):
+    """``compare_reduced`` (the ``--compare-reduced`` option): the Craig-Bampton robot in the
+    same closed loop.  While the swing is small (first 0.5 s, |w| < 2 cm) the reduced basis
+    holds the motion, so the peak tip deflection per 0.1 s equals the full model's to 2 %;
+    no landing in either run, and the table says so."""
+    from ancflex.reproduce.robot import compare_reduced
+    cfg = FlippingRobot(t_end=0.5, growth_rate=4.0)
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False, energy_terms=False)
+    table, rctl, rsol = compare_reduced(cfg, ctl, sol, window=0.1, progress=False, log=lambda *a: None)
+    assert table["reduced_dof"] == 14 and table["full_dof"] == 52
+    assert table["flips_full"] == table["flips_reduced"] == 0 and table["landings"] == []
+    ef, er = np.array(table["envelope_full_t_w_h"]), np.array(table["envelope_reduced_t_w_h"])
+    assert ef.shape == (5, 3) == er.shape and ef[-1, 1] > 3 * ef[0, 1]          # it grew
+    assert np.allclose(er[:, 1], ef[:, 1], rtol=0.02)

@@ -8,34 +8,31 @@ pin holds the position and leaves the rotation free, the catch is inelastic); a 
 later the lower latch opens (phase 4) and the strip, now standing on its former tip, is
 excited again from there.  Repeated, the strip moves end over end like a floor gymnast.
 
-What the seed leaves open is a documented field of :class:`FlippingRobot`; the choices and
-the reasons are in ``docs/robot.md``.  The mechanism on the new foot is our assumption (the
-seed only says the inverted strip "is excited again"): **every latch is a clamp-and-drive
-unit like the first one**.  The tip pin is caught as a pin (position fixed, rotation free);
-when the old foot is released (phase 4) the new latch also locks the rotation (at the angle
-the tip has then; an inelastic lock of the rotation, energy loss recorded), a wrist in the
-latch turns the clamped end upright (a prescribed rest-to-rest turn, ``wrist_time``), and its
-own carriage takes over the self-excitation with the law designed again on the upright
-strip.  The free end then lands ahead of the new foot again: the robot keeps flipping.
+The robot is a scenario, ``examples/flipping_robot.toml`` (:meth:`FlippingRobot.from_scenario`;
+every value the seed leaves open is a documented field of :class:`FlippingRobot`, the
+choices and the reasons are in ``docs/robot.md``), and it is assembled from library parts:
 
-Drive and controller
---------------------
-The carriage position is a C1 piecewise-quadratic trajectory: at each sample time ``t_k``
-(``sample_rate``, a DSP) the controller reads the state and holds an acceleration ``a_k``
-until the next sample (zero-order hold), so position and velocity are continuous and the
-acceleration is piecewise constant.  The integrator steps exactly onto every sample time
-(time events) and restarts consistently there.  The law is
+* :class:`~ancflex.constraints.drives.ClampDrive` units at both ends (a pin catch and a clamp
+  on a :class:`~ancflex.constraints.drives.LimitedDrive` ball-screw carriage with stroke,
+  velocity and acceleration limits);
+* :class:`~ancflex.floor_contact.FloorContact` (penalty floor with Coulomb friction);
+* a zero-order-hold :class:`~ancflex.control.sampled.SampledLoop` at ``sample_rate`` that
+  drives the standing foot's carriage with the designed output feedback
+  (:func:`design_controller`) or the heuristic saturated velocity feedback, through the drive
+  limiter (the limits hold exactly);
+* the latch rules of :mod:`ancflex.constraints.latch_rules` (catch on the floor, delayed
+  release, ratchet), located state events.
 
-``a = sat(-gain * w_dot) - kp (x - x_home) - kd x_dot``,
-
-``w_dot`` the horizontal velocity of the tip relative to the carriage: the base acceleration
-opposite to the relative velocity makes the inertial load ``-m a`` do positive work on the
-relative motion (velocity feedback of the first mode; the weak PD term keeps the carriage near
-the centre of its stroke).  Then the acceleration, velocity and stroke limits are enforced
-exactly: the acceleration is clipped to ``a_max``, to keep ``|x_dot| <= v_max`` at the end of
-the sample, and so that the carriage can still stop inside the stroke by braking at
-``a_max`` (then it never leaves the stroke).  After a landing the carriage of the old foot
-brakes to rest and holds.
+The mechanism on the new foot is our assumption (the seed only says the inverted strip "is
+excited again"): **every latch is a clamp-and-drive unit like the first one**.  The tip pin is
+caught as a pin (position fixed, rotation free); when the old foot is released (phase 4) the
+new latch also locks the rotation (at the angle the tip has then; an inelastic lock of the
+rotation, energy loss recorded), and by default (``new_foot_lock = "wrist"``, not seed
+hardware) a wrist in the latch turns the clamped end upright (a prescribed rest-to-rest turn,
+``wrist_time``) before its own carriage takes over the self-excitation with the law designed
+again on the upright strip.  The free end then lands ahead of the new foot again: the robot
+keeps flipping.  With the seed's hardware only (``"landing"``, ``"vertical"``, also with
+``latched_push``) it flips once; ``docs/robot.md`` has the search and the numbers.
 """
 from __future__ import annotations
 
@@ -49,12 +46,40 @@ from pathlib import Path
 import numpy as np
 
 from .. import Material, Model
-from ..constraints.base import CoordinateConstraint
+from ..constraints.drives import ClampDrive, DriveLimits, LimitedDrive, limited_acceleration
+from ..constraints.latch_rules import DelayedRelease, FloorCatch, UprightLock
+from ..control.sampled import (
+    OutputFeedback,
+    SampledLoop,
+    SampleEventFilter,
+    SaturatedVelocityFeedback,
+    relative_outputs,
+)
 from ..drag import QuadraticDrag
 from ..elements.cable import Section
-from ..integrate import StateEvent, TimeEvent, simulate
+from ..floor_contact import FloorContact
+from ..integrate import simulate
 from ..io import plots
 from ..mesh.lines import straight_line
+
+#: the built-in scenario (a copy of ``examples/flipping_robot.toml``)
+BUILTIN = Path(__file__).resolve().parents[1] / "scenarios" / "builtin" / "flipping_robot.toml"
+
+#: the drive of the first version of this module (kept for callers): a limited carriage
+Carriage = LimitedDrive
+__all__ = [
+    "Carriage",
+    "ClampDrive",
+    "FlippingRobot",
+    "FloorContact",
+    "LimitedDrive",
+    "RobotController",
+    "build",
+    "energy_balance",
+    "limited_acceleration",
+    "run",
+    "simulate_robot",
+]
 
 
 @dataclass
@@ -176,6 +201,27 @@ class FlippingRobot:
     redesign_on_lock : bool
         At every new foot, linearise about that foot's own static equilibrium (clamped at its
         lock angle) and place the same poles there (otherwise keep the upright gains).
+    nu : float
+        Poisson's ratio of the material (not used by the planar cable; kept for the scenario's
+        material table).
+    compare_reduced : bool
+        Also run the Craig-Bampton robot (``design_modes``) in the same closed loop and
+        compare flips, landing times and positions (``summary.json``, ``reduced_comparison``;
+        ``robot_reduced.png``).
+    redesign_growth_rate : float or None
+        Growth rate [1/s] placed at every later foot (the redesigns); ``None`` (default):
+        ``growth_rate``.
+    reduced_modes : int or None
+        Fixed-interface modes of the reduced model simulated by ``compare_reduced`` (default
+        ``None``: the design model's ``design_modes``).
+    latched_push : float
+        While the caught end is latched (phase 3), the old foot's carriage moves this far
+        [m] towards the caught end (a PD track of the target, ``push_frequency``, through the
+        drive limiter) before the release: the arch is compressed, the caught end stands
+        steeper and the release recoils harder.  0 (default): the carriage brakes and holds.
+        Part of the seed-hardware search (``docs/robot.md``).
+    push_frequency : float
+        Natural frequency [Hz] of that track (damping ratio 0.9).
     """
 
     length: float = 0.35
@@ -219,200 +265,143 @@ class FlippingRobot:
     carriage_poles: tuple = (1.5, 1.5)
     design_modes: int = 3
     redesign_on_lock: bool = True
+    nu: float = 0.33
+    compare_reduced: bool = False
+    latched_push: float = 0.0
+    push_frequency: float = 1.5
+    reduced_modes: int | None = None
+    redesign_growth_rate: float | None = None
+
+    @classmethod
+    def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
+        """Parameters from a flipping-robot scenario file (default: the built-in copy of
+        ``examples/flipping_robot.toml``).  The file is validated by the scenario loader first
+        (strict keys); then every value the robot cannot take raises a
+        :class:`~ancflex.errors.ScenarioError` naming the key."""
+        from ..scenarios import load_scenario
+        sc = load_scenario(Path(path) if path is not None else BUILTIN)
+        kw = _config_from_scenario(sc)
+        kw.update(overrides)
+        return cls(**kw)
 
 
-# ----------------------------------------------------------------------------- the drive
-class Carriage:
-    """A ball-screw carriage: C1 piecewise-quadratic horizontal trajectory.
-
-    ``segments`` holds ``(t_k, x_k, v_k, a_k)``: from ``t_k`` on, ``x = x_k + v_k tau + a_k
-    tau^2 / 2`` with ``tau = t - t_k`` (until the next segment).
-    """
-
-    def __init__(self, name: str, home: float, t0: float = 0.0):
-        self.name = name
-        self.home = float(home)
-        self.segments: list[tuple[float, float, float, float]] = [(float(t0), self.home, 0.0, 0.0)]
-
-    def state(self, t: float) -> tuple[float, float, float]:
-        tk, xk, vk, ak = self.segments[-1]
-        tau = t - tk
-        return xk + vk * tau + 0.5 * ak * tau * tau, vk + ak * tau, ak
-
-    def command(self, t: float, a: float) -> None:
-        """Hold acceleration ``a`` from ``t`` on (continuous position and velocity)."""
-        x, v, _ = self.state(t)
-        if abs(t - self.segments[-1][0]) < 1e-14:
-            self.segments[-1] = (self.segments[-1][0], self.segments[-1][1], self.segments[-1][2], float(a))
-        else:
-            self.segments.append((float(t), x, v, float(a)))
-
-    def history(self, t: np.ndarray) -> np.ndarray:
-        """``(x, v, a)`` at the times ``t`` (each sample's segment), shape (3, n)."""
-        t = np.asarray(t, dtype=float)
-        tk = np.array([s[0] for s in self.segments])
-        k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, None)
-        seg = np.array(self.segments)[k]
-        tau = t - seg[:, 0]
-        return np.vstack([seg[:, 1] + seg[:, 2] * tau + 0.5 * seg[:, 3] * tau**2,
-                          seg[:, 2] + seg[:, 3] * tau, seg[:, 3]])
-
-
-def limited_acceleration(a: float, x: float, v: float, T: float, *, home: float, stroke: float,
-                         v_max: float, a_max: float) -> float:
-    """Clip a commanded acceleration, held for ``T``, to the drive's limits.
-
-    Returns the value closest to ``a`` with ``|a| <= a_max``, ``|v + a T| <= v_max`` and such
-    that the carriage stays inside ``home +- stroke`` during the sample and can still stop
-    inside it afterwards by braking at ``a_max`` (``x1 + v1 |v1| / (2 a_max)``, ``x1, v1`` at
-    the end of the sample).  Braking at ``a_max`` always satisfies this when it held before,
-    so the carriage never leaves its stroke.
-    """
-    a = min(max(a, -a_max), a_max)
-    a = min(max(a, (-v_max - v) / T), (v_max - v) / T)
-
-    def upper(aa):   # highest point reached: in the sample, or after it braking at a_max
-        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
-        if v1 > 0:
-            return x1 + v1 * v1 / (2.0 * a_max) - home
-        return (x - v * v / (2.0 * aa) if v > 0 else x) - home
-
-    def lower(aa):
-        x1, v1 = x + v * T + 0.5 * aa * T * T, v + aa * T
-        if v1 < 0:
-            return x1 - v1 * v1 / (2.0 * a_max) - home
-        return (x - v * v / (2.0 * aa) if v < 0 else x) - home
-
-    if upper(a) > stroke:      # largest a with upper(a) <= stroke (upper increases with a)
-        lo_a, hi_a = -a_max, a
-        if upper(lo_a) > stroke:
-            return -a_max
-        for _ in range(60):
-            mid = 0.5 * (lo_a + hi_a)
-            lo_a, hi_a = (mid, hi_a) if upper(mid) <= stroke else (lo_a, mid)
-        a = lo_a
-    elif lower(a) < -stroke:   # smallest a with lower(a) >= -stroke
-        lo_a, hi_a = a, a_max
-        if lower(hi_a) < -stroke:
-            return a_max
-        for _ in range(60):
-            mid = 0.5 * (lo_a + hi_a)
-            lo_a, hi_a = (lo_a, mid) if lower(mid) >= -stroke else (mid, hi_a)
-        a = hi_a
-    return a
-
-
-class FloorContact:
-    """Penalty contact of the strip's nodes with the floor ``y = floor`` (an ``extra_forces``
-    entry), Hunt-Crossley type: normal force ``N = k p max(0, 1 - b v_y)`` for a penetration
-    ``p > 0`` (continuous at first touch; the damping ``b`` only resists the approach, and
-    the floor never pulls), and regularised Coulomb friction ``-mu N tanh(v_x / v_eps)``.
-    Acts at nodes only (between nodes the strip may dip by a fraction of a millimetre).
-    """
-
-    def __init__(self, model: Model, nodes, *, floor: float, k: float, b: float, mu: float,
-                 v_eps: float):
-        self.ix = model.dofs(nodes, ("r",), [0])
-        self.iy = model.dofs(nodes, ("r",), [1])
-        self.floor, self.k, self.b, self.mu, self.v_eps = floor, k, b, mu, v_eps
-        self.ndof = model.ndof
-
-    def _parts(self, q, v):
-        p = np.maximum(self.floor - q[self.iy], 0.0)
-        vy, vx = v[self.iy], v[self.ix]
-        fac = np.maximum(1.0 - self.b * vy, 0.0)
-        N = self.k * p * fac
-        th = np.tanh(vx / self.v_eps)
-        return p, fac, N, th
-
-    def force(self, t, q, v):
-        p, fac, N, th = self._parts(q, v)
-        f = np.zeros(self.ndof)
-        f[self.iy] = N
-        f[self.ix] = -self.mu * N * th
-        return f
-
-    def jacobians(self, t, q, v):
-        import scipy.sparse as sp
-        p, fac, N, th = self._parts(q, v)
-        on = p > 0
-        dN_dy = np.where(on, -self.k * fac, 0.0)                       # dN / dq_y
-        dN_dvy = np.where(on & (fac > 0), -self.k * p * self.b, 0.0)   # dN / dv_y
-        dth = (1.0 - th**2) / self.v_eps
-        iy, ix = self.iy, self.ix
-        Jq = sp.csr_array((np.r_[dN_dy, -self.mu * th * dN_dy], (np.r_[iy, ix], np.r_[iy, iy])),
-                          shape=(self.ndof, self.ndof))
-        Jv = sp.csr_array((np.r_[dN_dvy, -self.mu * th * dN_dvy, -self.mu * N * dth],
-                           (np.r_[iy, ix, ix], np.r_[iy, iy, ix])), shape=(self.ndof, self.ndof))
-        return Jq, Jv
-
-
-class _FootUnit:
-    """A latch unit at one end of the strip: a pin catch, a rotation lock, a carriage."""
-
-    def __init__(self, model: Model, node: int, name: str):
-        self.node = node
-        self.name = name
-        self.pin = model.add_latch([node], ("r",), name=f"{name} pin")
-        self.rdofs = model.dofs([node], ("r",))
-        self.gdofs = model.dofs([node], ("r_x",))
-        self.carriage: Carriage | None = None
-        self._y = 0.0
-        self._g = np.zeros(2)
-        self.clamp = CoordinateConstraint(np.r_[self.rdofs, self.gdofs], motion=self._motion,
-                                          name=f"{name} clamp+drive")
-        self.clamp.active = False
-        model.add_constraint(self.clamp)
-        self.wrist = None     # (t0, T, phi0, phi1, |g|): a prescribed turn of the locked tangent
-
-    def _motion(self, t):
-        x, v, a = self.carriage.state(t)
-        g, gd, gdd = self._g, np.zeros(2), np.zeros(2)
-        if self.wrist is not None:
-            t0, T, p0, p1, mag = self.wrist
-            tau = min(max((t - t0) / T, 0.0), 1.0)
-            # quintic smoothstep: rest to rest, C2 (no jump of the prescribed acceleration)
-            s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-            sd = 30.0 * tau * tau * (1.0 - tau) ** 2 / T
-            sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2
-            dp = p1 - p0
-            phi, pd, pdd = p0 + dp * s, dp * sd, dp * sdd
-            e = np.array([math.cos(phi), math.sin(phi)])
-            n = np.array([-math.sin(phi), math.cos(phi)])
-            g = mag * e
-            gd = mag * pd * n
-            gdd = mag * (pdd * n - pd * pd * e)
-        return (np.array([x, self._y, g[0], g[1]]), np.array([v, 0.0, gd[0], gd[1]]),
-                np.array([a, 0.0, gdd[0], gdd[1]]))
-
-    def start_wrist(self, t: float, T: float, lean_deg: float, sgn: float) -> None:
-        """Turn the locked tangent from its present direction to ``lean_deg`` from the
-        upright (``sgn`` = +1 at A, whose tangent points into the strip, -1 at B) in ``T``."""
-        mag = float(np.linalg.norm(self._g))
-        p0 = math.atan2(self._g[1], self._g[0])
-        lean = math.radians(lean_deg)
-        p1 = math.atan2(sgn * math.cos(lean), sgn * math.sin(lean))
-        p1 = p0 + (p1 - p0 + math.pi) % (2.0 * math.pi) - math.pi      # the short way round
-        self.wrist = (float(t), float(T), p0, p1, mag)
-
-    def finish_wrist(self) -> None:
-        t0, T, p0, p1, mag = self.wrist
-        self._g = mag * np.array([math.cos(p1), math.sin(p1)])
-        self.wrist = None
-
-    def clamp_here(self, t: float, q: np.ndarray) -> None:
-        """Lock position and rotation at their current values; the carriage starts at rest."""
-        self.carriage = Carriage(self.name, float(q[self.rdofs[0]]), t)
-        self._y = float(q[self.rdofs[1]])
-        self._g = q[self.gdofs].copy()
-        self.pin.release()
-        self.clamp.active = True
-        self.wrist = None
-
-    def release(self) -> None:
-        self.wrist = None
-        self.clamp.active = False
-        self.pin.release()
+def _config_from_scenario(sc) -> dict:
+    """:class:`FlippingRobot` fields from a validated :class:`~ancflex.scenarios.Scenario`."""
+    from ..errors import ScenarioError
+    from ..model import Model
+    from ..scenarios.dynamics import _dynamics
+    from ..scenarios.robot import drive_unit_node
+    from ..scenarios.schema import Table
+    S = sc.sections
+    if sc.dim != 2:
+        raise ScenarioError("model.dim", "the flipping robot is planar: dim = 2")
+    if len(sc.bodies) != 1 or sc.bodies[0]["type"] != "cable":
+        raise ScenarioError("bodies", "the flipping robot is one [[bodies]] entry of type 'cable'")
+    b = sc.bodies[0]
+    key = b["key"]
+    sec, prm = b["params"].get("section"), b["params"]
+    if sec is None or sec.shape != "rectangle":
+        raise ScenarioError(key + ".section", "give the strip's section as {shape = 'rectangle', b = thickness, h = width}")
+    if prm.get("mean_axial_strain") or prm.get("quadrature", 5) != 5:
+        raise ScenarioError(key + ".quadrature", "the robot uses the cable defaults (quadrature 5, "
+                            "mean_axial_strain false)")
+    mesh = b["mesh"]
+    start = mesh.coords[mesh.node_sets["start"][0], 0]
+    end = mesh.coords[mesh.node_sets["end"][0], 0]
+    length = float(np.linalg.norm(end - start))
+    if abs(end[0] - start[0]) > 1e-12 * length or end[1] <= start[1]:
+        raise ScenarioError(key + ".direction", "the strip starts upright: direction = [0, 1]")
+    if start[0] != 0.0:
+        raise ScenarioError(key + ".start", "the foot starts at x = 0: start = [0, floor height]")
+    mat = sc.materials[b["material"]]
+    kw = {"length": length, "thickness": sec.dims[0], "width": sec.dims[1], "E": mat.E, "rho": mat.rho,
+          "nu": mat.nu, "elements": int(len(mesh.blocks[0].nodes))}
+    g = sc.loads["gravity"]
+    if g is None or g[0] != 0.0 or not g[1] < 0:
+        raise ScenarioError("loads.gravity", "the robot needs gravity downwards: [0, -g]")
+    kw["g"] = -g[1]
+    dyn = S.get("dynamics") or {}
+    if not dyn:
+        raise ScenarioError("dynamics", "give t_end, h (and rho_inf) in a [dynamics] table")
+    if dyn["t0"] != 0.0:
+        raise ScenarioError("dynamics.t0", "the robot starts at t = 0")
+    if dyn["start"] != "consistent":
+        raise ScenarioError("dynamics.start", "the robot restarts at every sample: only 'consistent' "
+                            "is stable (docs/robot.md, integrator note)")
+    defaults = _dynamics(Table({"t_end": dyn["t_end"], "h": dyn["h"]}, "dynamics"))
+    for k in ("newton", "rtol", "atol", "maxiter", "min_step", "linear_solver"):
+        if dyn[k] != defaults[k]:
+            raise ScenarioError(f"dynamics.{k}", f"the robot uses the integrator's default ({defaults[k]!r})")
+    kw.update(t_end=dyn["t_end"], h=dyn["h"], rho_inf=dyn["rho_inf"])
+    damp = S.get("damping") or {}
+    if damp.get("alpha") or damp.get("beta"):
+        raise ScenarioError("damping", "the robot's structural damping is robot.damping_ratio "
+                            "(Rayleigh beta from the first clamped mode); leave [damping] out")
+    drags = S.get("drag") or []
+    if len(drags) > 1:
+        raise ScenarioError("drag[1]", "one [[drag]] entry (on the strip)")
+    if drags:
+        d = drags[0]
+        if d["body"] != b["name"]:
+            raise ScenarioError(d["key"] + ".body", f"must be the strip '{b['name']}'")
+        if d["width"] != kw["width"]:
+            raise ScenarioError(d["key"] + ".width", f"must be the strip's width (section h = {kw['width']})")
+        if d["n_points"] != 4:
+            raise ScenarioError(d["key"] + ".n_points", "the robot uses 4")
+        kw.update(drag_cd=d["cd"], rho_air=d["rho_air"])
+    else:
+        kw["drag_cd"] = 0.0
+    floors = S.get("floor_contacts") or []
+    if len(floors) > 1:
+        raise ScenarioError("floor_contacts[1]", "one floor")
+    if floors:
+        f = floors[0]
+        if f["bodies"] != [b["name"]]:
+            raise ScenarioError(f["key"] + ".bodies", f"must be ['{b['name']}']")
+        if f["axis"] not in (None, 1):
+            raise ScenarioError(f["key"] + ".axis", "the floor normal is y (1)")
+        kw.update(floor=f["height"], contact_k=f["stiffness"], contact_b=f["damping"],
+                  friction=f["friction"], friction_v_eps=f["v_eps"])
+    else:
+        kw.update(floor=float(start[1]), contact_k=0.0)
+    if float(start[1]) != kw["floor"]:
+        raise ScenarioError(key + ".start", f"the foot stands on the floor: start = [0, {kw['floor']}]")
+    units = S.get("drive_units") or []
+    if len(units) != 2:
+        raise ScenarioError("drive_units", "the robot has two [[drive_units]], one per end (the first "
+                            "is the standing foot)")
+    # the node order the robot uses: the first unit at the strip's start, the second at its end
+    probe = Model(2)
+    pb = probe.add_mesh(mesh, material=mat, name=b["name"], **prm)
+    ends = (int(pb.node_set("start")[0]), int(pb.node_set("end")[0]))
+    for u, want, what in zip(units, ends, ("start", "end")):
+        if drive_unit_node(probe, u) != want:
+            raise ScenarioError(u["key"] + ".nodes", f"this unit must hold the strip's {what} node")
+        if u["axis"] != 0:
+            raise ScenarioError(u["key"] + ".axis", "the carriages drive horizontally (axis = 0)")
+        for lim in ("stroke", "v_max", "a_max"):
+            if u[lim] != units[0][lim]:
+                raise ScenarioError(u["key"] + "." + lim, "both units have the same limits")
+    if [u["name"] for u in units] != ["A", "B"]:
+        raise ScenarioError(units[0]["key"] + ".name", "the units are named 'A' (start) and 'B' (end)")
+    kw.update(stroke=units[0]["stroke"], v_max=units[0]["v_max"], a_max=units[0]["a_max"])
+    ctl = S.get("controller") or {}
+    if not ctl:
+        raise ScenarioError("controller", "the robot needs a [controller] table (at least sample_rate)")
+    kw.update(controller=ctl["type"], sample_rate=ctl["sample_rate"], growth_rate=ctl["growth_rate"],
+              redesign_growth_rate=ctl["redesign_growth_rate"],
+              carriage_poles=tuple(ctl["carriage_poles"]), design_modes=ctl["design_modes"],
+              redesign_on_lock=ctl["redesign_on_lock"], gain=ctl["gain"], kp=ctl["kp"], kd=ctl["kd"])
+    if S.get("latch_rules"):
+        kw.update({k: S["latch_rules"][k] for k in ("landing_side", "arm_height", "latch_delay",
+                                                     "new_foot_lock", "max_flips", "latched_push",
+                                                     "push_frequency")})
+    if S.get("wrist"):
+        kw.update(wrist_time=S["wrist"]["time"], wrist_lean_deg=S["wrist"]["lean_deg"])
+    if S.get("robot"):
+        kw.update({k: S["robot"][k] for k in ("damping_ratio", "perturbation", "compare_reduced",
+                                               "reduced_modes", "frame_dt", "panel", "gif_fps")})
+    return kw
 
 
 # ----------------------------------------------------------------------------- the designed law
@@ -453,7 +442,7 @@ class RobotDesign:
                 "newton_iterations": d.iterations}
 
 
-def design_plant(system, model: Model, foot: _FootUnit, tip: _FootUnit):
+def design_plant(system, model: Model, foot: ClampDrive, tip: ClampDrive):
     """The constraint-free state equation of the strip standing on ``foot`` (clamped, its
     carriage acceleration the input), outputs ``[w, x, w_dot, x_dot]``."""
     from ..control import ConstrainedPlant, DriveAcceleration, NodePosition, NodeVelocity
@@ -464,7 +453,7 @@ def design_plant(system, model: Model, foot: _FootUnit, tip: _FootUnit):
                                      NodeVelocity([foot.node], [0], name="xdot")])
 
 
-def straight_through_foot(model: Model, foot: _FootUnit, q: np.ndarray) -> np.ndarray:
+def straight_through_foot(model: Model, foot: ClampDrive, q: np.ndarray) -> np.ndarray:
     """The strip straight and unstrained, through the clamped ``foot`` along its locked
     tangent (the zero-gravity equilibrium of the clamped strip; the start of the load
     stepping towards the equilibrium under gravity)."""
@@ -483,7 +472,7 @@ def straight_through_foot(model: Model, foot: _FootUnit, q: np.ndarray) -> np.nd
     return out
 
 
-def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit, tip: _FootUnit,
+def design_controller(cfg: FlippingRobot, system, model: Model, foot: ClampDrive, tip: ClampDrive,
                       *, t: float = 0.0, q: np.ndarray | None = None) -> RobotDesign:
     """Place the first bending pair at ``growth_rate +- i omega_d`` (``omega_d`` the open
     loop's damped frequency) and the carriage pair at ``-carriage_poles[0] +- i
@@ -507,7 +496,10 @@ def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit,
     osc = ev[ev.imag > 1e-6]
     w1 = complex(osc[np.argmin(np.abs(osc))])
     sc, wc = cfg.carriage_poles
-    targets = [complex(cfg.growth_rate, w1.imag), complex(-sc, wc)]
+    growth = cfg.growth_rate
+    if t > 0.0 and cfg.redesign_growth_rate is not None:      # a later foot
+        growth = cfg.redesign_growth_rate
+    targets = [complex(growth, w1.imag), complex(-sc, wc)]
     # start: velocity feedback of w and a PD on the carriage near the targets (clear pairing)
     K0 = np.array([[0.0, sc * sc + wc * wc, 2.0, 2.0 * sc]])
     d = place_output_feedback(lin.to_control(), targets, K0, dt=1.0 / cfg.sample_rate)
@@ -519,9 +511,17 @@ def design_controller(cfg: FlippingRobot, system, model: Model, foot: _FootUnit,
 
 
 class RobotController:
-    """The DSP: phase logic, the self-excitation law and the event actions."""
+    """The DSP: phase logic, the self-excitation law and the event actions.
 
-    def __init__(self, model: Model, cfg: FlippingRobot, units: list[_FootUnit], design_system=None):
+    Built from library parts: two :class:`~ancflex.constraints.drives.ClampDrive` units, a
+    :class:`~ancflex.control.sampled.SampledLoop` (ZOH, ``sample_rate``) that drives the
+    standing foot's carriage through its limits, and the latch rules of
+    :mod:`ancflex.constraints.latch_rules` (``landing``: :class:`FloorCatch`, ``release``:
+    :class:`DelayedRelease`, ``lock``: :class:`UprightLock`).  Phases: ``excite`` ->
+    (landing) ``latched`` -> (release) ``wrist`` | ``swing`` | ``excite``.
+    """
+
+    def __init__(self, model: Model, cfg: FlippingRobot, units: list[ClampDrive], design_system=None):
         self.model = model
         self.cfg = cfg
         self.units = units
@@ -534,56 +534,56 @@ class RobotController:
             raise ValueError(f"controller must be 'designed' or 'heuristic', got {cfg.controller!r}")
         self.foot = 0                 # index of the unit that is the clamped, driven foot
         self.phase = "excite"         # 'excite' -> 'latched' -> (release) 'excite'
-        self.t_release = math.inf
         self.flips = 0
         self.log: list[dict] = []     # phase changes
-        self.carriages: list[Carriage] = []
-        self.armed = False
+        self.carriages: list[LimitedDrive] = []
+        self.loop = SampledLoop(cfg.sample_rate)
+        self.catch = FloorCatch(self.tip_height, self.land,
+                                enabled=lambda: self.phase == "excite" and self.flips < self.cfg.max_flips,
+                                arm_height=cfg.arm_height, side=cfg.landing_side, ahead=self._tip_ahead)
+        self.releaser = DelayedRelease(cfg.latch_delay, self.release)
+        self.ratchet = UprightLock(lambda t, q, v: self.lean(q), self.lock,
+                                   enabled=lambda: self.phase == "swing")
 
     @property
-    def tip_unit(self) -> _FootUnit:
+    def tip_unit(self) -> ClampDrive:
         return self.units[1 - self.foot]
+
+    @property
+    def armed(self) -> bool:
+        return self.catch.armed
+
+    @property
+    def t_release(self) -> float:
+        return self.releaser.t_release
 
     def start(self, q: np.ndarray) -> None:
         u = self.units[self.foot]
-        u.clamp_here(0.0, q)
-        self.carriages.append(u.carriage)
+        self.carriages.append(u.clamp_here(0.0, q))
         if self.cfg.controller == "designed":
             self.designs.append(design_controller(self.cfg, self.design_system, self.model, u,
                                                   self.tip_unit, t=0.0, q=q))
 
-    def command(self, t, q, v, x, xd) -> float:
-        """The law's commanded acceleration (before the drive limiter)."""
+    def law(self):
+        """The law of the standing foot (before the drive limiter): ``a(t, q, v, x, x_dot)``."""
         c = self.cfg
-        car = self.units[self.foot].carriage
-        wdot = float(v[self.tip_unit.rdofs[0]]) - xd
+        tip = self.tip_unit.rdofs
         if c.controller == "designed":
             d = self.designs[-1]
-            w = float(q[self.tip_unit.rdofs[0]]) - x
-            y = np.array([w, x, wdot, xd]) - d.y0
-            return -float(d.K @ y)
-        return c.a_max * -math.tanh(c.gain * wdot / c.a_max) - c.kp * (x - car.home) - c.kd * xd
+            return OutputFeedback(d.K, d.y0, relative_outputs(tip))
+        return SaturatedVelocityFeedback(c.gain, c.kp, c.kd, c.a_max, self.units[self.foot].carriage.home,
+                                         lambda t, q, v, xd: float(v[tip[0]]) - xd)
+
+    def command(self, t, q, v, x, xd) -> float:
+        """The law's commanded acceleration (before the drive limiter)."""
+        return self.law()(t, q, v, x, xd)
 
     # -- signals
     def tip_height(self, t, q, v) -> float:
         return float(q[self.tip_unit.rdofs[1]]) - self.cfg.floor
 
-    def landing_g(self, t, q, v) -> float:
-        """Tip height above the floor while the robot is exciting (positive otherwise)."""
-        if self.phase != "excite" or self.flips >= self.cfg.max_flips:
-            return 1.0
-        hgt = self.tip_height(t, q, v)
-        if not self.armed:
-            return max(hgt, 1e-3)
-        side = self.cfg.landing_side
-        if side != 0:
-            dx = float(q[self.tip_unit.rdofs[0]] - q[self.units[self.foot].rdofs[0]])
-            if dx * side < 0:
-                return 1.0
-        return self.tip_height(t, q, v)
-
-    def release_g(self, t, q, v) -> float:
-        return t - self.t_release if math.isfinite(self.t_release) else -1.0
+    def _tip_ahead(self, t, q, v) -> float:
+        return float(q[self.tip_unit.rdofs[0]] - q[self.units[self.foot].rdofs[0]])
 
     # -- actions
     def sample(self, t, q, v):
@@ -593,26 +593,31 @@ class RobotController:
         car = u.carriage
         if self.phase == "swing" or car is None:
             return
-        x, xd, _ = car.state(t)
-        T = 1.0 / c.sample_rate
-        if self.phase == "excite" and self.tip_height(t, q, v) > c.arm_height:
-            self.armed = True
+        if self.phase == "excite":
+            self.catch.watch(t, q, v)
         if self.phase == "wrist" and t >= self.t_wrist_end - 1e-12:
             self.end_wrist(t, q, v)
         if self.phase == "excite" and self.flips < c.max_flips:
-            a = self.command(t, q, v, x, xd)
+            self.loop.apply(t, q, v, car, self.command)
+        elif self.phase == "latched" and c.latched_push != 0.0:
+            self.loop.apply(t, q, v, car, self._push_law(q))
         else:   # brake to rest and hold
-            a = -xd / T
-        a = limited_acceleration(a, x, xd, T, home=car.home, stroke=c.stroke, v_max=c.v_max,
-                                 a_max=c.a_max)
-        car.command(t, a)
+            self.loop.brake(t, car)
+
+    def _push_law(self, q):
+        """PD track of ``home + latched_push`` towards the caught end (phase 3)."""
+        c = self.cfg
+        car = self.units[self.foot].carriage
+        side = 1.0 if self._tip_ahead(0.0, q, None) >= 0 else -1.0
+        target = car.home + side * c.latched_push
+        w = 2.0 * math.pi * c.push_frequency
+        return lambda t, q, v, x, xd: w * w * (target - x) - 2.0 * 0.9 * w * xd
 
     def land(self, t, q, v):
         tip = self.tip_unit
-        tip.pin.engage(q)
+        tip.catch(q)
         self.phase = "latched"
-        self.armed = False
-        self.t_release = t + self.cfg.latch_delay
+        self.releaser.schedule(t)
         self.log.append({"event": "landing", "t": float(t), "unit": tip.name,
                          "tip": q[tip.rdofs].tolist(),
                          "foot": q[self.units[self.foot].rdofs].tolist()})
@@ -631,7 +636,6 @@ class RobotController:
         new = self.tip_unit
         old.release()
         self.foot = 1 - self.foot
-        self.t_release = math.inf
         self.flips += 1
         self.log.append({"event": "release", "t": float(t), "released": old.name, "new_foot": new.name,
                          "new_foot_position": q[new.rdofs].tolist(),
@@ -648,17 +652,9 @@ class RobotController:
         y0 = np.array([float(q[self.tip_unit.rdofs[0]] - q[unit.rdofs[0]]), float(q[unit.rdofs[0]]), 0.0, 0.0])
         self.designs.append(dataclasses.replace(d, y0=y0, foot=unit.name, t=float(t)))
 
-    def lock_g(self, t, q, v) -> float:
-        """Lean of the new foot while it swings on its pin (+-1 when pointing down)."""
-        if self.phase != "swing":
-            return 1.0
-        ang = self.lean(q)
-        return ang if abs(ang) < 90.0 else math.copysign(90.0, ang)
-
     def lock(self, t, q, v):
         new = self.units[self.foot]
-        new.clamp_here(t, q)
-        self.carriages.append(new.carriage)
+        self.carriages.append(new.clamp_here(t, q))
         if self.cfg.new_foot_lock == "wrist":
             sgn = 1.0 if new is self.units[0] else -1.0
             new.start_wrist(t, self.cfg.wrist_time, self.cfg.wrist_lean_deg, sgn)
@@ -694,13 +690,8 @@ class RobotController:
                 self._reuse_design(t, q, new)
 
     def events(self, t_end: float) -> list:
-        n = int(math.floor(t_end * self.cfg.sample_rate + 1e-9))
-        T = 1.0 / self.cfg.sample_rate
-        evs = [StateEvent(self.landing_g, self.land, direction=-1, name="landing"),
-               StateEvent(self.release_g, self.release, direction=1, name="release"),
-               StateEvent(self.lock_g, self.lock, direction=0, name="lock")]
-        evs += [TimeEvent(k * T, self.sample, project=False, name="sample") for k in range(1, n + 1)]
-        return evs
+        evs = [self.catch.event(), self.releaser.event(), self.ratchet.event()]
+        return evs + self.loop.events(t_end, self.sample)
 
 
 # ----------------------------------------------------------------------------- the model
@@ -708,14 +699,15 @@ def build(cfg: FlippingRobot):
     """The strip, its two latch units, gravity, damping and drag; returns (model, controller,
     info)."""
     from scipy.linalg import eigh
-    mat = Material(E=cfg.E, rho=cfg.rho, nu=0.33)
+    mat = Material(E=cfg.E, rho=cfg.rho, nu=cfg.nu)
     m = Model(dim=2)
     mesh = straight_line([0.0, cfg.floor], [0.0, cfg.floor + cfg.length], cfg.elements)
     # planar cable: bends about z, Iz = h b^3 / 12 with b along y: b = thickness (in plane)
     sec = Section.rectangle(cfg.thickness, cfg.width)
     body = m.add_mesh(mesh, material=mat, name="strip", section=sec)
     n0, n1 = int(body.node_set("start")[0]), int(body.node_set("end")[0])
-    units = [_FootUnit(m, n0, "A"), _FootUnit(m, n1, "B")]
+    limits = DriveLimits(cfg.stroke, cfg.v_max, cfg.a_max)
+    units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
     m.set_gravity([0.0, -cfg.g])
     m.finalize()
     # bending modes of the strip clamped at A (constant part, no gravity): the scalar problem
@@ -797,41 +789,31 @@ class _Power:
         self.rows.append((st.t, st.q.copy(), *self.forces(st.t, st.q, st.v, st.lam), tag))
 
 
-class _EventFilter:
-    """Results writer proxy: controller samples are not stored as events."""
-
-    def __init__(self, writer):
-        self.w = writer
-
-    def begin(self, *a, **k):
-        return self.w.begin(*a, **k)
-
-    def append(self, *a, **k):
-        return self.w.append(*a, **k)
-
-    def add_event(self, rec):
-        if rec.name != "sample":
-            self.w.add_event(rec)
-
-    def finish(self, *a, **k):
-        return self.w.finish(*a, **k)
-
-
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False):
+                   reduced: bool = False, reduced_modes: int | None = None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
     (``design_modes``; the two end nodes are its boundary, so latches and drives act on
     physical coordinates) instead of the full model: the controller and the events see the
-    expanded full coordinates, ``solution.q`` holds the reduced ones (``red.expand``), and
-    the energy terms are not recorded.
+    expanded full coordinates, ``solution.q`` holds the reduced ones (``system.expand``, the
+    system is ``ctl.simulated_system``), and the energy terms are not recorded.
+    ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
+    (the controller is still designed on ``design_modes``).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
     events = ctl.events(cfg.t_end)
+    ctl.simulated_system = m
     if reduced:
         red = ctl.design_system
+        if reduced_modes is not None and reduced_modes != cfg.design_modes:
+            from ..reduction import ProjectionWarning, reduce
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ProjectionWarning)
+                red = reduce(m, boundary=[u.node for u in ctl.units], modes=int(reduced_modes))
+            red._initial = None        # project the initial state with the velocity field
+        ctl.simulated_system = red
         energy_terms = False
 
         def expanded(fn):
@@ -867,8 +849,8 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         q_init, v_init = m.initial_state()
         Cq_init = m.constraint_jacobian(0.0, q_init)
         pw.rows.append(None)
-    w = _EventFilter(writer) if writer is not None else None
-    sol = simulate(ctl.design_system if reduced else m, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+    w = SampleEventFilter(writer) if writer is not None else None
+    sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent")
     if energy_terms:
@@ -951,6 +933,17 @@ def _state_at(sol, t):
     return i
 
 
+def _fmt_t(t: float) -> str:
+    """A time for a label: no trailing zeros (``9``, ``9.25``), at most 3 decimals."""
+    return f"{t:.3f}".rstrip("0").rstrip(".")
+
+
+def panel_label(k: int) -> str:
+    """``a``, ``b``, ... ``z``, ``aa``, ``ab``, ...: the k-th panel's letter(s)."""
+    letters = "abcdefghijklmnopqrstuvwxyz"
+    return letters[k] if k < 26 else panel_label(k // 26 - 1) + letters[k % 26]
+
+
 def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
     """The seed's Fig. 6: one panel per ``cfg.panel`` seconds, the strip every ``frame_dt``."""
     plt = plots._mpl()
@@ -965,9 +958,10 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             xs.append(_shape(model, body, sol.q[_state_at(sol, t)])[:, 0])
     xs = np.concatenate(xs + [allx])
     lo, hi = xs.min() - 0.03, xs.max() + 0.03
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.9 * nrow), squeeze=False)
+    # panel height from the data's aspect ratio (equal axes) plus room for the titles
+    ph = 4.2 * (cfg.length + 0.06) / (hi - lo) + 1.1
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, ph * nrow + 0.5), squeeze=False)
     cmap = plt.get_cmap("viridis")
-    letters = "abcdefghijklmnop"
     for k in range(nrow * ncol):
         ax = axes[k // ncol][k % ncol]
         if k >= npan:
@@ -986,7 +980,8 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
         evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
         note = "; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs)
-        ax.set_title(f"({letters[k]}) {t0:.0f}-{t1:.0f} s" + (f"\n{note}" if note else ""), fontsize=9)
+        ax.set_title(f"({panel_label(k)}) t = {_fmt_t(t0)}-{_fmt_t(t1)} s" + (f"\n{note}" if note else ""),
+                     fontsize=9)
         ax.set_xlim(lo, hi)
         ax.set_ylim(cfg.floor - 0.03, cfg.floor + cfg.length + 0.03)
         ax.set_aspect("equal")
@@ -1030,7 +1025,7 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     axes[3].axhline(cfg.floor, color="0.3", lw=0.8)
     axes[3].set_ylabel("height [m]")
     axes[3].set_xlabel("t [s]")
-    axes[3].legend(fontsize=7, loc="upper right")
+    axes[3].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.28), ncol=2, frameon=False)
     colors = {"landing": "g", "release": "m", "lock": "c"}
     for e in ctl.log:
         for ax in axes:
@@ -1055,7 +1050,7 @@ def animation(path, model, body, ctl, sol, cfg) -> Path:
     idx = [_state_at(sol, t) for t in times]
     xs = np.concatenate([_shape(model, body, sol.q[i])[:, 0] for i in idx[::5]])
     lo, hi = xs.min() - 0.05, xs.max() + 0.05
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 3.0))
 
     def frame(j):
         ax.cla()
@@ -1068,12 +1063,100 @@ def animation(path, model, body, ctl, sol, cfg) -> Path:
         ax.set_xlim(lo, hi)
         ax.set_ylim(cfg.floor - 0.02, cfg.floor + cfg.length + 0.02)
         ax.set_aspect("equal")
-        ax.set_title(f"t = {sol.t[idx[j]]:.2f} s", fontsize=9)
+        ax.set_xlabel("X [m]", fontsize=8)
+        ax.set_ylabel("Y [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        evs = [e for e in ctl.log if e["t"] <= sol.t[idx[j]] + 1e-9]
+        last = f"; last event: {evs[-1]['event']} at {evs[-1]['t']:.2f} s" if evs else ""
+        ax.set_title(f"t = {sol.t[idx[j]]:.2f} s{last}\nend B (initial tip) blue o, end A (initial foot) red square",
+                     fontsize=8)
         return []
 
     anim = FuncAnimation(fig, frame, frames=len(times), blit=False)
     path = Path(path)
     anim.save(path, writer=PillowWriter(fps=cfg.gif_fps))
+    plt.close(fig)
+    return path
+
+
+def _landings(ctl) -> list[dict]:
+    return [{"t": e["t"], "unit": e["unit"], "x": e["tip"][0]} for e in ctl.log if e["event"] == "landing"]
+
+
+def compare_reduced(cfg: FlippingRobot, full_ctl, full_sol, *, window: float = 0.5, progress=None,
+                    log=print):
+    """Run the Craig-Bampton robot (``design_modes`` fixed-interface modes, the two ends as
+    its boundary) in the same closed loop and compare it with the full run: flips, landing
+    times and positions, and the envelope (peak horizontal tip deflection and lowest tip
+    height per ``window`` seconds before the first landing).  Returns ``(table, ctl, sol)``."""
+    t0 = time.perf_counter()
+    m, ctl, body, info, sol, _ = simulate_robot(cfg, progress=progress, energy_terms=False, reduced=True,
+                                                reduced_modes=cfg.reduced_modes)
+    wall = time.perf_counter() - t0
+    lf, lr = _landings(full_ctl), _landings(ctl)
+    A, B = full_ctl.units
+    qr = ctl.simulated_system.expand(sol.q)
+
+    def envelope(tt, q):
+        """Peak |tip - foot| (horizontal) and lowest tip height per window, before the first
+        landing of either run (the same foot stands in both)."""
+        t_stop = min([e["t"] for e in lf[:1] + lr[:1]] or [cfg.t_end])
+        rows = []
+        for a in np.arange(0.0, t_stop, window):
+            sel = (tt >= a) & (tt < min(a + window, t_stop))
+            if sel.any():
+                rows.append([float(a), float(np.max(np.abs(q[sel, B.rdofs[0]] - q[sel, A.rdofs[0]]))),
+                             float(np.min(q[sel, B.rdofs[1]]) - cfg.floor)])
+        return rows
+    rows = []
+    for k in range(max(len(lf), len(lr))):
+        a = lf[k] if k < len(lf) else None
+        b = lr[k] if k < len(lr) else None
+        rows.append({"landing": k + 1, "unit": (a or b)["unit"],
+                     "t_full": a and a["t"], "t_reduced": b and b["t"],
+                     "x_full": a and a["x"], "x_reduced": b and b["x"],
+                     "dt": a["t"] - b["t"] if a and b else None,
+                     "dx": a["x"] - b["x"] if a and b else None})
+    table = {"reduced_dof": int(ctl.simulated_system.ndof),
+             "envelope_full_t_w_h": envelope(full_sol.t, full_sol.q),
+             "envelope_reduced_t_w_h": envelope(sol.t, qr), "full_dof": int(full_ctl.model.ndof),
+             "design_modes": cfg.design_modes, "simulated_modes": cfg.reduced_modes or cfg.design_modes,
+             "flips_full": full_ctl.flips, "flips_reduced": ctl.flips,
+             "landings": rows, "wall_time_reduced_s": wall, "status_reduced": sol.message,
+             "events_reduced": ctl.log}
+    log(f"reduced ({table['reduced_dof']} DOF): {ctl.flips} flip(s) in {wall:.1f} s wall; full: {full_ctl.flips}")
+    for r in rows:
+        f = lambda v, w: "  -   " if v is None else f"{v:{w}}"
+        log(f"  landing {r['landing']} ({r['unit']}): t {f(r['t_full'], '.4f')} / {f(r['t_reduced'], '.4f')} s, "
+            f"x {f(r['x_full'], '.4f')} / {f(r['x_reduced'], '.4f')} m (full / reduced)")
+    return table, ctl, sol
+
+
+def figure_reduced(path, full_ctl, full_sol, red_ctl, red_sol, cfg) -> Path:
+    """Heights of both ends, full (solid) and reduced (dashed), with the landings."""
+    plt = plots._mpl()
+    A, B = full_ctl.units
+    qr = red_ctl.simulated_system.expand(red_sol.q)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.2), sharex=True)
+    for ax, comp, name in ((axes[0], 1, "height [m]"), (axes[1], 0, "horizontal position [m]")):
+        for u, col in ((B, "b"), (A, "r")):
+            ax.plot(full_sol.t, full_sol.q[:, u.rdofs[comp]], col, lw=1.0,
+                    label=f"end {u.name}, full ({full_ctl.model.ndof} coordinates)")
+            ax.plot(red_sol.t, qr[:, u.rdofs[comp]], col + "--", lw=1.0,
+                    label=f"end {u.name}, reduced ({red_ctl.simulated_system.ndof} DOF)")
+        for e in _landings(full_ctl):
+            ax.axvline(e["t"], color="g", lw=0.8)
+        for e in _landings(red_ctl):
+            ax.axvline(e["t"], color="g", ls="--", lw=0.8)
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.2), ncol=2, frameon=False)
+    axes[1].set_xlabel("t [s]")
+    fig.suptitle("full vs Craig-Bampton robot in the same closed loop; landings green (solid full, "
+                 "dashed reduced)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
@@ -1130,6 +1213,11 @@ def run(out="out/flipping-robot", *, config: FlippingRobot | None = None, progre
     figs = [figure_panels(out / "robot_panels.png", m, body, ctl, sol, cfg),
             figure_drive(out / "robot_drive.png", ctl, sol, cfg),
             animation(out / "robot.gif", m, body, ctl, sol, cfg)]
+    if cfg.compare_reduced:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        table, rctl, rsol = compare_reduced(cfg, ctl, sol, progress=progress, log=log)
+        summary["reduced_comparison"] = table
+        figs.append(figure_reduced(out / "robot_reduced.png", ctl, sol, rctl, rsol, cfg))
     summary["files"] = [str(p.name) for p in figs] + ["robot.h5", "summary.json"]
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
     log(f"distance travelled by the foot: {summary['distance_travelled_m']:+.3f} m in {ctl.flips} flip(s); "

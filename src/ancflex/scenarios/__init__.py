@@ -29,3 +29,4 @@ from . import (
     initial,  # noqa: F401  registers [[initial_pose]], [initial_perturbation]
     rigid,  # noqa: F401  registers [[rigid_bodies]] and [[contacts]]
 )
+from . import robot as _robot  # noqa: F401  registers [[floor_contacts]], [[drive_units]], [controller], ...
