@@ -152,7 +152,8 @@ def test_resume_skips_finished_runs(client, tiny, tmp_path):
 
 
 def test_killed_worker_run_is_retried(client, tiny, tmp_path):
-    """Kill one worker process while both are running: its run is redone elsewhere (the
+    """Kill one worker process while both are running: its run is redone elsewhere (runs of
+    8 s simulated, so that no run can finish before the kill even on the compiled path; the
     nanny restarts the worker; the fixture's cluster has 2 workers again afterwards)."""
     c = client
     c.wait_for_workers(2)
@@ -160,7 +161,7 @@ def test_killed_worker_run_is_retried(client, tiny, tmp_path):
 
     def go():
         res["df"] = ancflex.sweep(tiny, vary={"materials.steel.E": [1e7, 2e7, 3e7]},
-                                  overrides=["dynamics.t_end=0.8"], scheduler=c,
+                                  overrides=["dynamics.t_end=8.0"], scheduler=c,
                                   out=tmp_path / "k", progress=False)
 
     th = threading.Thread(target=go)
