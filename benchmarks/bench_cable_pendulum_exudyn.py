@@ -37,6 +37,7 @@ import argparse
 import time
 
 import numpy as np
+from _exudyn_cable import exudyn_pendulum  # benchmarks/: the shared Exudyn model
 
 from ancflex import Material, Model
 from ancflex.integrate import simulate
@@ -78,31 +79,7 @@ def ancflex_run(nel: int, newton: str, compiled: bool = True, n_steps: int = N_S
 
 def exudyn_run(nel: int, solver: str):
     import exudyn as exu
-    from exudyn.itemInterface import (
-        CoordinateConstraint,
-        LoadMassProportional,
-        MarkerBodyMass,
-        MarkerNodeCoordinate,
-        NodePoint2DSlope1,
-        NodePointGround,
-        ObjectANCFCable2D,
-    )
-    SC = exu.SystemContainer()
-    mbs = SC.AddSystem()
-    le = L / nel
-    nodes = [mbs.AddNode(NodePoint2DSlope1(referenceCoordinates=[i * le, 0.0, 1.0, 0.0]))
-             for i in range(nel + 1)]
-    for i in range(nel):
-        b = mbs.AddObject(ObjectANCFCable2D(length=le, massPerLength=RHO * A, bendingStiffness=E * I,
-                                            axialStiffness=E * A, nodeNumbers=[nodes[i], nodes[i + 1]]))
-        mm = mbs.AddMarker(MarkerBodyMass(bodyNumber=b))
-        mbs.AddLoad(LoadMassProportional(markerNumber=mm, loadVector=[0.0, -G, 0.0]))
-    ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
-    gm = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=ground, coordinate=0))
-    for c in range(2):                    # pin: x and y of node 0, slope free
-        mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=nodes[0], coordinate=c))
-        mbs.AddObject(CoordinateConstraint(markerNumbers=[gm, mc]))
-    mbs.Assemble()
+    SC, mbs, nodes = exudyn_pendulum(nel, L=L, A=A, I=I, rho=RHO, E=E, g=G)
     ss = exu.SimulationSettings()
     ti = ss.timeIntegration
     ti.numberOfSteps = N_STEPS
