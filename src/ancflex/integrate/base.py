@@ -375,7 +375,13 @@ class Integrator:
             crossed = [k for k, (_, ev) in enumerate(self.state_events)
                        if ev.crossed(self._g_last[k], g_new[k])]
             if crossed:
-                new, h, g_new, fired = self._locate_events(st, h, new, g_new, crossed)
+                try:
+                    new, h, g_new, fired = self._locate_events(st, h, new, g_new, crossed)
+                except NewtonFailure as exc:     # a failure like any other: data, not a crash
+                    self.failure = exc
+                    self.status = "failed"
+                    self.message = exc.message
+                    return self.message
                 landing = False  # the stop time was not reached
         self._accept(new, h)
         if uniform and not fired:
@@ -430,7 +436,9 @@ class Integrator:
             try:
                 tau, trial, _ = locate(phi, h, self._g_last[k], g_new[k], new, ev.tol)
             except NewtonFailure as exc:  # a shorter step than an accepted one failed
-                raise RuntimeError(f"event location failed at t={st.t:.9g}: {exc.message}") from exc
+                exc.message = (f"locating event '{ev.name or k}' in the step from t={st.t:.9g} "
+                               f"failed: {exc.message}")
+                raise
             if best is None or tau < best[0]:
                 best = (tau, trial)
         tau, trial = best
