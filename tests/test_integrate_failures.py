@@ -48,3 +48,31 @@ def test_failed_event_location_is_a_failed_run(throw):
     assert "locating event 'tip_down'" in sol.message
     # every step before the crossing is kept: the tip is still above the event level
     assert len(sol.t) > 10 and np.all(sol.q[:, tip] > -0.05)
+
+
+def test_dependent_supports_are_named_in_dynamics():
+    """Four simply supported edges fix each corner twice: a dynamic run says which rows repeat
+    (the static solver drops them; see tests/test_static_edge_cases.py)."""
+    from ancflex.errors import SingularSystemError
+    from ancflex.scenarios import build_run, load_scenario_text
+    edges = "".join(f'[[constraints]]\ntype = "simple_support"\nbody = "plate"\nnodes = "{e}"\n'
+                    for e in ("edge_x0", "edge_x1", "edge_y0", "edge_y1"))
+    text = f"""
+[materials.steel]
+E = 2.0e11
+rho = 7800.0
+[[bodies]]
+name = "plate"
+type = "plate"
+material = "steel"
+size = [1.0, 1.0]
+mesh = [2, 2]
+thickness = 0.01
+{edges}
+[dynamics]
+t_end = 0.01
+h = 1e-3
+"""
+    r = build_run(load_scenario_text(text))
+    with pytest.raises(SingularSystemError, match=r"constraint rows repeat others \('constraints\[2\]'"):
+        simulate(r.system, r.t_span, r.h, progress=False, **r.options)

@@ -41,7 +41,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import AncflexWarning, ConvergenceError, InputError
+from ..errors import AncflexWarning, ConvergenceError, InputError, SingularSystemError
 from ..system import MechanicalSystem
 from . import newton as _nw
 from .events import EventRecord, StateEvent, TimeEvent, locate, project_velocities
@@ -525,17 +525,37 @@ class Integrator:
             return np.asarray(self._mass_solver.solve(f)).reshape(-1), np.zeros(0)
         Cq = self.system.constraint_jacobian(t, q)
         zeta = self.constraint_acceleration_terms(t, q, v)
-        if self.linear_solver == "sparse" and getattr(self, "eliminate_fixed", False):
-            # fixed coordinates eliminated, Cholesky of M on the rest (ancflex.solvers._sparse)
-            if getattr(self, "_accel_solver", None) is None:
-                from ..solvers._sparse import SparseIterationSolver
-                self._accel_solver = SparseIterationSolver("acceleration system [M C_q^T; C_q 0]")
-            lin = self._accel_solver.factor([(self.M, 1.0)], Cq)
-        else:
-            lin = LinearSolver(saddle_matrix(self.M, Cq, self.linear_solver), self.linear_solver,
-                               what="acceleration system [M C_q^T; C_q 0]")
+        try:
+            if self.linear_solver == "sparse" and getattr(self, "eliminate_fixed", False):
+                # fixed coordinates eliminated, Cholesky of M on the rest (ancflex.solvers._sparse)
+                if getattr(self, "_accel_solver", None) is None:
+                    from ..solvers._sparse import SparseIterationSolver
+                    self._accel_solver = SparseIterationSolver(
+                        "acceleration system [M C_q^T; C_q 0]")
+                lin = self._accel_solver.factor([(self.M, 1.0)], Cq)
+            else:
+                lin = LinearSolver(saddle_matrix(self.M, Cq, self.linear_solver),
+                                   self.linear_solver, what="acceleration system [M C_q^T; C_q 0]")
+        except SingularSystemError as exc:
+            raise self._explain_singular(exc, Cq) from exc
         sol = lin.solve(np.concatenate([f, -zeta]))
         return sol[: self.ndof].copy(), sol[self.ndof:].copy()
+
+    def _explain_singular(self, exc: Exception, Cq) -> Exception:
+        """A singular saddle system is most often a constraint set with dependent rows (two
+        supports fixing one coordinate): name them, and the fix."""
+        from ..constraints.dependency import describe_rows, dependent_rows, row_owners
+        dep = dependent_rows(Cq)
+        if dep is None or dep.size == 0:
+            return exc
+        active = getattr(self.system, "active_constraints", None)
+        owners = row_owners(active()) if callable(active) else []
+        where = describe_rows(dep, owners) if owners else f"rows {dep[:6].tolist()}"
+        return SingularSystemError(
+            f"{exc}: {dep.size} constraint rows repeat others ({where}), e.g. two supports "
+            "fixing the same coordinate at a shared corner; a time integration needs "
+            "independent constraints: make the node sets disjoint (the static solver drops such "
+            "rows by itself)")
 
     def method_metadata(self) -> dict:
         """Method parameters stored in the results file (override)."""
