@@ -105,6 +105,15 @@ def test_info_plot_and_export(plate_run, tmp_path):
     assert rows[0][:3] == ["t [s]", "energy [J]", "corner_11 position x [m]"]
     table = np.array(rows[1:], dtype=float)
     np.testing.assert_array_equal(table[:, 2:5], read_results(path).node("corner_11"))
+    res = run_cli("export", path, "--vtk", tmp_path / "vtk", "--every", "10")
+    assert res.exit_code == 0, res.output
+    import meshio
+    frames = sorted((tmp_path / "vtk").glob("step_*.vtu"))
+    assert len(frames) == 6 and (tmp_path / "vtk" / "results.pvd").exists()
+    last = meshio.read(frames[-1])
+    # the shape is the element interpolation at the last step: its corner is the stored one
+    corner = read_results(path).node("corner_11")[-1]
+    assert np.min(np.linalg.norm(last.points - corner, axis=1)) < 1e-12
     res = run_cli("plot", path, "--node", "nope")
     assert res.exit_code == EXIT_INPUT and "no node set 'nope'" in res.output
     res = run_cli("info", tmp_path / "missing.h5")

@@ -376,17 +376,28 @@ def plot(results: str, nodes: tuple[str, ...], quantity: str, out: str | None) -
 
 @main.command()
 @click.argument("results", type=click.Path())
-@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), required=True,
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="CSV file to write: t, energy and the nodes' components, one row per step.")
+@click.option("--vtk", "vtk_dir", type=click.Path(file_okay=False), default=None,
+              help="Directory for ParaView files (step_XXXX.vtu, results.pvd); the model is "
+                   "rebuilt from the scenario stored in RESULTS.")
+@click.option("--every", type=click.IntRange(min=1), default=1, show_default=True,
+              help="With --vtk: every N-th step.")
 @click.option("--node", "nodes", multiple=True,
               help="Node set (corner_11), BODY.SET or node number; repeat for several.")
 @click.option("--what", "quantity", type=click.Choice(["position", "velocity", "acceleration"]),
               default="position", show_default=True)
-def export(results: str, csv_path: str, nodes: tuple[str, ...], quantity: str) -> None:
-    """Export probes of a results file to CSV (for spreadsheets, pandas, gnuplot)."""
-    from .io.inspect import export_csv
-    path = export_csv(results, csv_path, list(nodes), quantity)
-    click.echo(f"wrote {path}")
+def export(results: str, csv_path: str | None, vtk_dir: str | None, every: int,
+           nodes: tuple[str, ...], quantity: str) -> None:
+    """Export a results file: probes to CSV (spreadsheets, pandas, gnuplot), shapes to VTK."""
+    from .io.inspect import export_csv, export_vtk
+    if csv_path is None and vtk_dir is None:
+        raise click.UsageError("give --csv FILE and/or --vtk DIR")
+    if csv_path is not None:
+        click.echo(f"wrote {export_csv(results, csv_path, list(nodes), quantity)}")
+    if vtk_dir is not None:
+        pvd, n = export_vtk(results, vtk_dir, every)
+        click.echo(f"wrote {n} VTK files and {pvd} (open it in ParaView)")
 
 
 def _register() -> None:

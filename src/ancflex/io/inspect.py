@@ -152,3 +152,36 @@ def export_csv(path, out, nodes: list[str], quantity: str = "position") -> Path:
         for row in zip(*cols.values()):
             w.writerow([repr(float(x)) for x in row])
     return out
+
+
+def export_vtk(path, directory, every: int = 1) -> tuple[Path, int]:
+    """Every ``every``-th step of a results file as ParaView files (``step_XXXX.vtu`` and
+    ``results.pvd`` in ``directory``).  The model is rebuilt from the scenario text stored in
+    the file, so the surfaces are the element interpolation itself; returns the collection and
+    the number of frames."""
+    from .export import write_pvd, write_vtu
+    res = open_results(path)
+    text = res.attrs.get("scenario_text")
+    if text is None:
+        raise InputError(f"{path} does not store its scenario text (written without one), so "
+                         "its model cannot be rebuilt for VTK: rerun with `ancflex run`")
+    if every < 1:
+        raise InputError(f"--every must be >= 1, got {every}")
+    from ..scenarios import build_model, load_scenario_text
+    overrides = tuple(json.loads(res.attrs.get("overrides", "[]")))
+    sc = load_scenario_text(str(text), res.attrs.get("scenario", "results.h5"), overrides)
+    model = build_model(sc)
+    model.finalize()
+    if model.ndof != res.q.shape[1]:
+        raise InputError(f"the stored scenario builds {model.ndof} coordinates, the file holds "
+                         f"{res.q.shape[1]}: not the same model")
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for old in list(d.glob("step_*.vtu")):
+        old.unlink()
+    idx = list(range(0, len(res.t), every))
+    if idx[-1] != len(res.t) - 1:
+        idx.append(len(res.t) - 1)
+    entries = [(res.t[i], write_vtu(d / f"step_{k:04d}.vtu", model, res.q[i]))
+               for k, i in enumerate(idx)]
+    return write_pvd(d / "results.pvd", entries), len(entries)
