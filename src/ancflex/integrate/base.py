@@ -544,7 +544,7 @@ class Integrator:
     def _explain_singular(self, exc: Exception, Cq) -> Exception:
         """A singular saddle system is most often a constraint set with dependent rows (two
         supports fixing one coordinate): name them, and the fix."""
-        from ..constraints.dependency import describe_rows, dependent_rows, row_owners
+        from ..constraints.dependency import dependent_rows, describe_rows, row_owners
         dep = dependent_rows(Cq)
         if dep is None or dep.size == 0:
             return exc
