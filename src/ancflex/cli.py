@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .errors import AncflexError, InputError
+from .errors import AncflexError, AncflexWarning, InputError
 
 #: exit codes: 0 success; 1 a numerical failure (Newton, singular system; results written so
 #: far are kept); 2 bad input (scenario, option, file); 3 an internal error (a bug: report it)
@@ -66,6 +66,16 @@ def main(insist: bool = False) -> None:
     `ancflex info/plot/export` read a results file. Exit codes: 0 success, 1 numerical
     failure (results so far are kept), 2 bad input, 3 internal error.
     """
+    import warnings
+    _default_show = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        # ancflex's own warnings are messages to the user, not code locations
+        if issubclass(category, AncflexWarning):
+            click.echo(f"warning: {message}", err=True)
+        else:
+            _default_show(message, category, filename, lineno, file, line)
+    warnings.showwarning = show
     if insist:
         import os
 

@@ -134,16 +134,19 @@ def animate(path, panels, times, *, fps: int = 20, view=(20, -60), title=None) -
     return path
 
 
-def time_series(path, t, series, *, ylabel, title=None, logy=False) -> Path:
-    """Lines ``series = [(label, y)]`` over ``t``."""
+def time_series(path, t, series, *, ylabel, title=None, logy=False, ymin=None) -> Path:
+    """Lines ``series = [(label, y)]`` over ``t``; the legend sits below the axes, so it never
+    hides a line; ``ymin``: lower limit (log plots start at the round-off floor otherwise)."""
     plt = _mpl()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4.2 + 0.22 * len(series)))
     for label, y in series:
         (ax.semilogy if logy else ax.plot)(t, y, label=label)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    if ymin is not None:
+        ax.set_ylim(bottom=ymin)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=8, ncol=1, frameon=False)
     if title:
         ax.set_title(title)
     fig.tight_layout()

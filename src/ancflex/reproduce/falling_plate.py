@@ -258,7 +258,7 @@ def run(out: str | Path = "out/falling-plate", *, config: FallingPlate | None = 
                for k, ob in estimates.items()]
     figs["differences"] = str(plots.time_series(
         out / "differences.png", t, series,
-        ylabel="max corner distance / plate size", logy=True,
+        ylabel="max corner distance / plate size", logy=True, ymin=1e-7,
         title="what differs: the reduction vs the problem's own sensitivities"))
     step = max(1, int(round(0.02 / cfg.h)))
     frames = list(range(0, len(t), step))
