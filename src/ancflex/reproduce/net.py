@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import AncflexWarning
 from ..integrate import simulate
 from ..io import plots
 
@@ -211,7 +212,8 @@ def run(out: str | Path = "out/net", *, config=None, progress=None, log=print,
                 f"momentum, energy balance "
                 f"{res['energy_balance_max_rel']:.1e} ({wall:.1f} s wall)")
             if res["outcome"] != "caught":
-                warnings.warn(f"net case {label} ({law}): the body {res['outcome']}", stacklevel=2)
+                warnings.warn(f"net case {label} ({law}): the body {res['outcome']} (not caught; "
+                              "docs/net.md explains what decides it)", AncflexWarning, stacklevel=2)
     summary["figure"] = str(_figure(out / "net_after_contact.png", panels, after_contact))
     summary["history_figure"] = str(_history_figure(out / "net_contact_history.png", histories,
                                                     list(cases), list(laws_run), mass))
