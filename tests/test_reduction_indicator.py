@@ -16,7 +16,7 @@ import pytest
 import ancflex
 from ancflex.integrate import simulate
 from ancflex.reduction import reduce
-from ancflex.reduction.indicator import ErrorIndicator, ReductionErrorWarning
+from ancflex.reduction.indicator import ErrorIndicator, IndicatorCalibration, ReductionErrorWarning
 
 SEED = ["corner_00", "corner_11"]
 T, H = 0.1, 1e-3
@@ -88,3 +88,60 @@ def test_indicator_bad_input(plate):
     for kw in ({"every": 0}, {"threshold": -1.0}, {"mode": "magic"}):
         with pytest.raises(ancflex.errors.InputError):
             ErrorIndicator(red, **kw)
+
+
+def test_positive_mode_zero_for_complete_basis_and_grows_without_modes(plate):
+    model, _ = plate
+    finals = {}
+    for modes in ("all", 0):
+        _, ob, _ = _run(model, modes, mode="positive")
+        finals[modes] = ob.estimate[-1]
+    assert finals["all"] / ob.length < 1e-9 and finals[0] > 1e6 * finals["all"]
+
+
+def test_positive_part_keeps_the_stable_spectrum(plate):
+    """K_+ has the generalised eigenvalues max(w, 0) of K (same eigenvectors)."""
+    import scipy.linalg as sla
+    model, _ = plate
+    red = reduce(model, boundary=SEED, modes=1)
+    ob = ErrorIndicator(red, mode="positive")
+    rng = np.random.default_rng(0)
+    q0, v0 = model.initial_state()
+    K, _ = model.force_jacobians(0.0, q0 + 0.02 * rng.standard_normal(q0.size), v0)
+    Kd = K.toarray() if hasattr(K, "toarray") else np.asarray(K)
+    Kd = 0.5 * (Kd + Kd.T)
+    M = ob.M.toarray()
+    w = sla.eigh(Kd, M, eigvals_only=True)
+    wp = sla.eigh(ob._positive_part(Kd).toarray(), M, eigvals_only=True)
+    assert w.min() < 0                          # the perturbed state has unstable directions
+    assert np.allclose(np.sort(wp), np.sort(np.maximum(w, 0.0)), atol=1e-8 * abs(w).max())
+
+
+def test_calibration_recovers_a_known_log_linear_relation():
+    rng = np.random.default_rng(1)
+    runs = []
+    for _ in range(3):
+        t = np.linspace(0.01, 0.5, 40)
+        feats = {"estimate": np.exp(rng.uniform(-6, 0, t.size)),
+                 "residual_integral": np.exp(rng.uniform(-4, 1, t.size)), "t": t}
+        true = 0.4 * feats["estimate"] ** 0.7 * feats["residual_integral"] ** 0.25
+        runs.append((feats, true))
+    cal = IndicatorCalibration.fit(runs, ("estimate", "residual_integral"), min_true=0.0)
+    assert np.allclose(cal.coef, [np.log(0.4), 0.7, 0.25], atol=1e-10) and cal.spread < 1e-10
+    assert np.allclose(cal.predict(runs[0][0]), runs[0][1], rtol=1e-10)
+    assert np.allclose(IndicatorCalibration.from_dict(cal.to_dict()).coef, cal.coef)
+
+
+def test_calibrated_indicator_reports_the_calibrated_estimate(plate, tmp_path):
+    model, _ = plate
+    cal = IndicatorCalibration([np.log(2.0), 1.0], ("estimate",))      # twice the raw estimate
+    red, ob, _ = _run(model, 0, calibration=cal)
+    raw = np.asarray(ob.estimate) / ob.length
+    assert np.allclose(ob.calibrated[1:], 2.0 * raw[1:]) and "calibrated" in ob.summary()
+    ob.write(tmp_path / "r.h5")
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        assert np.allclose(f["reduction/indicator/calibrated_estimate"][()], ob.calibrated)
+    with pytest.raises(ancflex.errors.InputError, match="calibration"):
+        ErrorIndicator(red, calibration={"coef": [0, 1]})
+    with pytest.raises(ancflex.errors.InputError, match="coef"):
+        IndicatorCalibration([1.0], ("estimate",))

@@ -51,6 +51,80 @@ class ReductionErrorWarning(AncflexWarning):
     """The error indicator of a reduced run passed its threshold."""
 
 
+MODES = ("reference", "linear", "positive", "absolute", "drift")
+
+
+class IndicatorCalibration:
+    """A calibrated error model (ROMES-style): ``log(true) = c_0 + sum_k c_k log(feature_k)``.
+
+    Fitted by least squares on checks of OTHER runs whose true error is known (reduced vs full
+    run of the same scenario), then applied to a new run: ``ErrorIndicator(red, calibration=c)``
+    reports (and warns on) the calibrated estimate, the raw one is kept beside it. This is a
+    regression, not a physical estimate: it is only as good as the training runs are like the
+    judged one (Drohmann and Carlberg, ROMES, SIAM/ASA JUQ 3 (2015), who use a Gaussian process
+    on the same kind of features; here a log-linear fit). ``spread`` is the standard deviation
+    of the log residual of the fit: ``exp(spread)`` is the typical factor of the fitted points.
+
+    Parameters
+    ----------
+    coef : sequence of float
+        ``c_0, c_1, ...`` (intercept first).
+    features : sequence of str
+        Names of :meth:`ErrorIndicator.features` used, in the order of ``coef[1:]``.
+    spread : float
+    """
+
+    def __init__(self, coef, features=("estimate", "residual_integral"), spread: float = 0.0):
+        self.features = tuple(features)
+        self.coef = np.asarray(coef, dtype=float)
+        if self.coef.shape != (len(self.features) + 1,):
+            raise InputError(f"IndicatorCalibration: coef needs {len(self.features) + 1} values "
+                             f"(intercept + one per feature {self.features}), got {self.coef.size}")
+        unknown = [f for f in self.features if f not in ("estimate", "residual_integral", "t")]
+        if unknown:
+            raise InputError(f"IndicatorCalibration: unknown feature(s) {unknown}; use "
+                             "'estimate', 'residual_integral' or 't'")
+        self.spread = float(spread)
+
+    @staticmethod
+    def _design(feats: dict, names) -> np.ndarray:
+        cols = [np.log(np.maximum(np.asarray(feats[k], dtype=float), 1e-12)) for k in names]
+        return np.column_stack([np.ones_like(cols[0])] + cols)
+
+    @classmethod
+    def fit(cls, runs, features=("estimate", "residual_integral"), min_true: float = 1e-3):
+        """Fit on ``runs``: a list of ``(features_dict, true_relative_error)`` pairs (arrays per
+        check), using the checks where the true error exceeds ``min_true`` (below it the error
+        is round-off and step error, not the basis)."""
+        X, y = [], []
+        for feats, true in runs:
+            true = np.asarray(true, dtype=float)
+            ok = np.isfinite(true) & (true > min_true)
+            X.append(cls._design(feats, features)[ok])
+            y.append(np.log(true[ok]))
+        X, y = np.concatenate(X), np.concatenate(y)
+        if y.size <= X.shape[1]:
+            raise InputError(f"IndicatorCalibration.fit: {y.size} usable checks (true error > "
+                             f"{min_true}) for {X.shape[1]} coefficients; give more runs or checks")
+        c, *_ = np.linalg.lstsq(X, y, rcond=None)
+        return cls(c, features, float(np.std(y - X @ c)))
+
+    def predict(self, feats: dict) -> np.ndarray:
+        """Calibrated relative error estimate at every check of ``feats``."""
+        return np.exp(self._design(feats, self.features) @ self.coef)
+
+    def describe(self) -> str:
+        terms = " + ".join(f"{c:.4g} log({k})" for c, k in zip(self.coef[1:], self.features))
+        return f"log(error) = {self.coef[0]:.4g} + {terms} (spread {self.spread:.3g})"
+
+    def to_dict(self) -> dict:
+        return {"coef": self.coef.tolist(), "features": list(self.features), "spread": self.spread}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> IndicatorCalibration:
+        return cls(d["coef"], d.get("features", ("estimate", "residual_integral")), d.get("spread", 0.0))
+
+
 class ErrorIndicator:
     """Observer estimating the position error of a reduced run (see the module docstring).
 
@@ -73,18 +147,24 @@ class ErrorIndicator:
     """
 
     def __init__(self, reduced, every: int = 10, threshold: float = 0.05,
-                 length: float | None = None, mode: str = "reference"):
+                 length: float | None = None, mode: str = "reference",
+                 calibration: IndicatorCalibration | None = None):
         if isinstance(every, bool) or int(every) < 1:
             raise InputError(f"ErrorIndicator: every must be a count >= 1, got {every!r}")
         if not float(threshold) > 0:
             raise InputError(f"ErrorIndicator: threshold must be positive, got {threshold!r}")
-        if mode not in ("linear", "reference", "drift"):
-            raise InputError(f"ErrorIndicator: mode must be 'linear', 'reference' or 'drift', got {mode!r}")
+        if mode not in MODES:
+            raise InputError(f"ErrorIndicator: mode must be one of {', '.join(map(repr, MODES))}, "
+                             f"got {mode!r}")
+        if calibration is not None and not isinstance(calibration, IndicatorCalibration):
+            raise InputError("ErrorIndicator: calibration must be an IndicatorCalibration (fit it "
+                             f"with IndicatorCalibration.fit on other runs), got {type(calibration).__name__}")
         self.red = reduced
         self.model = m = reduced.model
         self.every = int(every)
         self.threshold = float(threshold)
         self.mode = mode
+        self.calibration = calibration
         self.M = sp.csr_array(m.mass())
         pos = []
         for n, kinds in enumerate(m.node_kinds):
@@ -103,6 +183,7 @@ class ErrorIndicator:
         self.t: list[float] = []
         self.estimate: list[float] = []          # [m]
         self.residual: list[float] = []          # ||r|| / ||f_ext||
+        self.calibrated: list[float] = []        # calibrated relative estimate (if calibration)
         self.warned_at: float | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -121,6 +202,38 @@ class ErrorIndicator:
             x = spla.spsolve(Z, np.concatenate([rhs, np.zeros(m)]))
             return x[:A.shape[0]]
         return spla.spsolve(sp.csc_array(A), rhs)
+
+    def _positive_part(self, K, absolute: bool = False):
+        """``K_+``: the tangent with its negative-stiffness directions removed (mode "positive").
+
+        The symmetric part of ``K`` is split by the generalised eigenproblem ``K phi = w M phi``
+        (``Phi^T M Phi = I``), so ``K_s = M Phi diag(w) Phi^T M``; eigenvalues ``w < 0`` (the
+        compressed, wrinkling membrane) are set to zero: the error equation keeps the current
+        stiffness where it is stable and lets the unstable directions drift with inertia only.
+        ``absolute=True`` (mode "absolute") uses ``|w|`` instead: the unstable directions keep
+        the magnitude of their stiffness with the sign of a stable one (they oscillate, bounded).
+        Dense (one eigen-decomposition per check): meant for meshes up to ~10^3 DOF.
+        """
+        import scipy.linalg as sla
+        Kd = K.toarray() if hasattr(K, "toarray") else np.asarray(K, dtype=float)
+        Md = getattr(self, "_Md", None)
+        if Md is None:
+            Md = self._Md = self.M.toarray()
+        w, Phi = sla.eigh(0.5 * (Kd + Kd.T), Md)
+        MP = Md @ Phi
+        return sp.csr_array((MP * (np.abs(w) if absolute else np.maximum(w, 0.0))) @ MP.T)
+
+    def features(self) -> dict[str, np.ndarray]:
+        """Features of the checks so far, for :class:`IndicatorCalibration` (all relative).
+
+        ``estimate``: the uncalibrated relative estimate; ``residual_integral``: the trapezoidal
+        time integral of ``||r|| / ||f_ext||`` [s]; ``t``: the check time [s].
+        """
+        t = np.asarray(self.t, dtype=float)
+        r = np.asarray(self.residual, dtype=float)
+        ri = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (r[1:] + r[:-1]))]) if t.size else t
+        return {"estimate": np.asarray(self.estimate, dtype=float) / self.length,
+                "residual_integral": ri, "t": t}
 
     def _position_error(self, eps) -> float:
         d = self.model.dim
@@ -153,9 +266,11 @@ class ErrorIndicator:
             h = t - t0
             if h <= 0:
                 return self.estimate[-1] / self.length
-            if self.mode in ("linear", "reference"):
-                if self.mode == "linear":
+            if self.mode in ("linear", "reference", "positive", "absolute"):
+                if self.mode != "reference":
                     K, D = m.force_jacobians(t, q, v)
+                    if self.mode in ("positive", "absolute"):
+                        K = self._positive_part(K, absolute=self.mode == "absolute")
                 else:                       # the tangent of the reference state, once
                     if getattr(self, "_K0", None) is None:
                         q0, v0 = m.initial_state()
@@ -182,6 +297,9 @@ class ErrorIndicator:
         self.estimate.append(est)
         self.residual.append(float(np.linalg.norm(r)) / fref)
         rel = est / self.length
+        if self.calibration is not None:
+            rel = self.calibration.predict(self.features())[-1]
+            self.calibrated.append(float(rel))
         if rel > self.threshold and self.warned_at is None:
             self.warned_at = float(t)
             warnings.warn(f"reduced model: the error indicator estimates a position error of "
@@ -195,16 +313,26 @@ class ErrorIndicator:
 
     # -- output ------------------------------------------------------------------------------
     def as_arrays(self) -> dict[str, np.ndarray]:
-        return {"t": np.asarray(self.t), "estimate": np.asarray(self.estimate),
-                "relative_estimate": np.asarray(self.estimate) / self.length,
-                "residual": np.asarray(self.residual)}
+        out = {"t": np.asarray(self.t), "estimate": np.asarray(self.estimate),
+               "relative_estimate": np.asarray(self.estimate) / self.length,
+               "residual": np.asarray(self.residual)}
+        if self.calibration is not None:
+            out["calibrated_estimate"] = np.asarray(self.calibrated)
+        return out
+
+    def _reported(self) -> np.ndarray:
+        """The relative estimate the summary and the warning use (calibrated if calibrated)."""
+        if self.calibration is not None:
+            return np.asarray(self.calibrated)
+        return np.asarray(self.estimate) / self.length
 
     def summary(self) -> str:
         if not self.t:
             return "error indicator: no check made"
-        rel = np.asarray(self.estimate) / self.length
+        rel = self._reported()
         i = int(np.argmax(rel))
-        s = (f"error indicator ({self.mode}, every {self.every} steps, {len(self.t)} checks): "
+        cal = ", calibrated on other runs" if self.calibration is not None else ""
+        s = (f"error indicator ({self.mode}{cal}, every {self.every} steps, {len(self.t)} checks): "
              f"estimated position error max {rel[i]:.2%} of {self.length:.3g} m at t = "
              f"{self.t[i]:.4g} s, final {rel[-1]:.2%}")
         if self.warned_at is not None:
@@ -223,6 +351,7 @@ class ErrorIndicator:
                 gi.create_dataset(k, data=v)
             gi.attrs.update({"every": self.every, "threshold": self.threshold,
                              "length": self.length, "mode": self.mode,
+                             "calibration": "" if self.calibration is None else self.calibration.describe(),
                              "warned_at": np.nan if self.warned_at is None else self.warned_at,
                              "description": "estimate: max nodal position error [m] from the "
                              "linearised error equation driven by the full residual at T e"})
