@@ -111,11 +111,15 @@ def fit(out: Path, n: int) -> dict:
     for mode in MODES:
         variants[mode] = None
     for mode in MODES:
-        for feats in (("estimate",), ("estimate", "residual_integral"), ("residual_integral", "t")):
+        for feats in (("estimate",), ("estimate", "residual_integral")):
             cal = IndicatorCalibration.fit([(data[c][mode], data[c][mode]["true"]) for c in loo], feats)
             variants[f"{mode} calibrated on {'+'.join(feats)}"] = (mode, cal)
+    feats = ("residual_integral", "t")              # the same for every mode
+    cal = IndicatorCalibration.fit([(data[c]["reference"], data[c]["reference"]["true"]) for c in loo], feats)
+    variants["residual only, calibrated on residual_integral+t"] = ("reference", cal)
     summary = {}
-    print("variant | valid ratio range | test ratio range (true > 0.1 %) | test: true 5 % at / estimate 5 % at")
+    print("variant | valid ratio range | test ratio range (every check, true > 0.1 %) | test: t [s] when "
+          "true / estimate / warning (margin 2) pass 5 %")
     for name, v in variants.items():
         mode, cal = (name, None) if v is None else v
         line = {}
@@ -126,21 +130,60 @@ def fit(out: Path, n: int) -> dict:
             t, true = np.asarray(d["t"]), np.asarray(d["true"], dtype=float)
             p_true = float(t[true > 0.05][0]) if (true > 0.05).any() else None
             p_est = float(t[est > 0.05][0]) if (est > 0.05).any() else None
-            line[c] = dict(rows=rows, lo=lo, hi=hi, true5=p_true, est5=p_est)
+            up = est if cal is None else cal.predict(d, margin=2.0)     # what the warning uses
+            p_up = float(t[up > 0.05][0]) if (up > 0.05).any() else None
+            line[c] = dict(rows=rows, lo=lo, hi=hi, true5=p_true, est5=p_est, warn5=p_up)
         line["calibration"] = None if cal is None else cal.to_dict()
         summary[name] = line
         print(f"{name:55s} | {line['valid']['lo']:.2f}-{line['valid']['hi']:.2f} | "
               f"{line['test']['lo']:.2f}-{line['test']['hi']:.2f} | {line['test']['true5']} / "
-              f"{line['test']['est5']}" + ("" if cal is None else f"   [{cal.describe()}]"))
+              f"{line['test']['est5']} / {line['test']['warn5']}"
+              + ("" if cal is None else f"   [{cal.describe()}]"))
+    def worst(r):
+        return max(r["hi"], 1.0 / r["lo"])
+    best = min(summary, key=lambda k: worst(summary[k]["valid"]))
+    print(f"\nchosen on validation (smallest max(ratio, 1/ratio)): {best}: validation "
+          f"{summary[best]['valid']['lo']:.2f}-{summary[best]['valid']['hi']:.2f}, test "
+          f"{summary[best]['test']['lo']:.2f}-{summary[best]['test']['hi']:.2f}")
+    summary["chosen"] = best
     print("\ntest run, estimate / true at the reported times:")
-    names = list(summary)
+    names = [k for k in summary if k != "chosen"]
     print("t [s] | true | " + " | ".join(names))
     for i, tt in enumerate(TIMES):
         row = summary[names[0]]["test"]["rows"][i]
         print(f"{row[0]:.3f} | {row[1]:.2%} | " + " | ".join(
             f"{summary[k]['test']['rows'][i][2]:.2%} ({summary[k]['test']['rows'][i][3]:.2f})" for k in names))
     (out / "indicator_fit.json").write_text(json.dumps(summary, indent=1, default=float))
+    figure(data["test"], variants[best], best, out / "indicator_effectivity_4x4.png")
     return summary
+
+
+def figure(d: dict, chosen, label: str, path: Path):
+    """True error and the indicators of the test run (the chosen calibration, fitted on the
+    leave-one-out training runs only)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    t, tr = np.asarray(d["reference"]["t"]), np.asarray(d["reference"]["true"], dtype=float)
+    ax.semilogy(t, tr, "k", lw=2.2, label="true error (reduced vs full 4x4)")
+    ax.fill_between(t, tr / 3, tr * 3, color="0.5", alpha=0.2, label="factor-3 band")
+    ax.semilogy(t, d["reference"]["estimate"], "--", lw=1.4, label="raw, mode 'reference' (default)")
+    ax.semilogy(t, d["absolute"]["estimate"], ":", lw=1.6, label="raw, mode 'absolute' (no calibration)")
+    mode, cal = chosen
+    ax.semilogy(t, cal.predict(d[mode]), "-", color="C3", lw=1.6,
+                label=f"calibrated ({label}; fitted on 5 other runs)")
+    ax.axhline(0.05, color="r", lw=0.8, label="5 % (warning threshold)")
+    ax.set_ylim(1e-3, 3)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max nodal position error / 0.3 m")
+    ax.set_title("error indicator vs true error, held-out test run (the seed's plate), 4x4, 60-DOF "
+                 "vector basis + ECSW", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):

@@ -90,13 +90,14 @@ def test_indicator_bad_input(plate):
             ErrorIndicator(red, **kw)
 
 
-def test_positive_mode_zero_for_complete_basis_and_grows_without_modes(plate):
+@pytest.mark.parametrize("mode", ["positive", "absolute"])
+def test_clipped_modes_zero_for_complete_basis_and_grow_without_modes(plate, mode):
     model, _ = plate
     finals = {}
-    for modes in ("all", 0):
-        _, ob, _ = _run(model, modes, mode="positive")
+    for modes in ("all", 3, 0):
+        _, ob, _ = _run(model, modes, mode=mode)
         finals[modes] = ob.estimate[-1]
-    assert finals["all"] / ob.length < 1e-9 and finals[0] > 1e6 * finals["all"]
+    assert finals["all"] / ob.length < 1e-9 and finals["all"] < 1e-6 * finals[3] < finals[0]
 
 
 def test_positive_part_keeps_the_stable_spectrum(plate):

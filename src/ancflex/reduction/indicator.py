@@ -109,9 +109,14 @@ class IndicatorCalibration:
         c, *_ = np.linalg.lstsq(X, y, rcond=None)
         return cls(c, features, float(np.std(y - X @ c)))
 
-    def predict(self, feats: dict) -> np.ndarray:
-        """Calibrated relative error estimate at every check of ``feats``."""
-        return np.exp(self._design(feats, self.features) @ self.coef)
+    def predict(self, feats: dict, margin: float = 0.0) -> np.ndarray:
+        """Calibrated relative error estimate at every check of ``feats``, times
+        ``exp(margin * spread)`` (``margin = 2``: the upper end of the fitted points' scatter).
+        A check where a feature is not positive (the first one: no time, no residual integral
+        yet) gets 0: there is nothing to calibrate."""
+        X = np.column_stack([np.asarray(feats[k], dtype=float) for k in self.features])
+        y = np.exp(self._design(feats, self.features) @ self.coef + margin * self.spread)
+        return np.where(np.all(X > 0, axis=1), y, 0.0)
 
     def describe(self) -> str:
         terms = " + ".join(f"{c:.4g} log({k})" for c, k in zip(self.coef[1:], self.features))
@@ -138,17 +143,27 @@ class ErrorIndicator:
     length : float, optional
         Length scale of the relative error [m]; default: the largest side of the bounding box
         of the reference node positions.
-    mode : ``"reference"`` (default), ``"linear"`` or ``"drift"``
+    mode : ``"reference"`` (default), ``"linear"``, ``"positive"``, ``"absolute"`` or ``"drift"``
         The stiffness of the error equation: ``K, D`` of the reference state (constant:
         factorised once per step size; bounded estimates), of the current state (``"linear"``:
         accurate while the error is small, but the compressed, wrinkling membrane has negative
-        tangent directions and the linear error then grows without bound), or none
+        tangent directions and the linear error then grows without bound), the current tangent
+        with its negative eigen-directions set to zero (``"positive"``) or mirrored to ``|w|``
+        (``"absolute"``: the best uncalibrated mode on the falling plate; one dense generalised
+        eigen-decomposition per check, so meant for up to ~10^3 full DOF), or none
         (``"drift"``).
+    calibration : IndicatorCalibration, optional
+        A regression of the true error on this indicator's features, fitted on OTHER runs
+        (benchmarks/study_indicator.py). When given, the summary reports the calibrated
+        estimate and the warning fires on ``calibrated * exp(margin * spread)``; the raw
+        estimate is still stored. Without it (default) the estimate is purely physical.
+    margin : float
+        Number of fitted standard deviations (in log) added for the warning (default 2).
     """
 
     def __init__(self, reduced, every: int = 10, threshold: float = 0.05,
                  length: float | None = None, mode: str = "reference",
-                 calibration: IndicatorCalibration | None = None):
+                 calibration: IndicatorCalibration | None = None, margin: float = 2.0):
         if isinstance(every, bool) or int(every) < 1:
             raise InputError(f"ErrorIndicator: every must be a count >= 1, got {every!r}")
         if not float(threshold) > 0:
@@ -165,6 +180,7 @@ class ErrorIndicator:
         self.threshold = float(threshold)
         self.mode = mode
         self.calibration = calibration
+        self.margin = float(margin)
         self.M = sp.csr_array(m.mass())
         pos = []
         for n, kinds in enumerate(m.node_kinds):
@@ -184,6 +200,7 @@ class ErrorIndicator:
         self.estimate: list[float] = []          # [m]
         self.residual: list[float] = []          # ||r|| / ||f_ext||
         self.calibrated: list[float] = []        # calibrated relative estimate (if calibration)
+        self.upper: list[float] = []             # calibrated * exp(margin * spread): warned on
         self.warned_at: float | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -298,8 +315,10 @@ class ErrorIndicator:
         self.residual.append(float(np.linalg.norm(r)) / fref)
         rel = est / self.length
         if self.calibration is not None:
-            rel = self.calibration.predict(self.features())[-1]
-            self.calibrated.append(float(rel))
+            f = {k: v[-1:] for k, v in self.features().items()}
+            self.calibrated.append(float(self.calibration.predict(f)[0]))
+            self.upper.append(float(self.calibration.predict(f, self.margin)[0]))
+            rel = self.upper[-1]
         if rel > self.threshold and self.warned_at is None:
             self.warned_at = float(t)
             warnings.warn(f"reduced model: the error indicator estimates a position error of "
@@ -318,6 +337,7 @@ class ErrorIndicator:
                "residual": np.asarray(self.residual)}
         if self.calibration is not None:
             out["calibrated_estimate"] = np.asarray(self.calibrated)
+            out["calibrated_upper"] = np.asarray(self.upper)
         return out
 
     def _reported(self) -> np.ndarray:
@@ -332,6 +352,8 @@ class ErrorIndicator:
         rel = self._reported()
         i = int(np.argmax(rel))
         cal = ", calibrated on other runs" if self.calibration is not None else ""
+        if self.calibration is not None:
+            cal += f" (warning on x{np.exp(self.margin * self.calibration.spread):.2f})"
         s = (f"error indicator ({self.mode}{cal}, every {self.every} steps, {len(self.t)} checks): "
              f"estimated position error max {rel[i]:.2%} of {self.length:.3g} m at t = "
              f"{self.t[i]:.4g} s, final {rel[-1]:.2%}")
@@ -352,6 +374,7 @@ class ErrorIndicator:
             gi.attrs.update({"every": self.every, "threshold": self.threshold,
                              "length": self.length, "mode": self.mode,
                              "calibration": "" if self.calibration is None else self.calibration.describe(),
+                             "margin": self.margin,
                              "warned_at": np.nan if self.warned_at is None else self.warned_at,
                              "description": "estimate: max nodal position error [m] from the "
                              "linearised error equation driven by the full residual at T e"})

@@ -39,7 +39,8 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
 ``indicator_every`` check every N accepted steps (default 10)
 ``indicator_threshold``  warn above this relative position error (default 0.05)
 ``indicator_length``     length scale of the relative error [m] (default: body size)
-``indicator_mode``  "reference" (default) | "linear" | "drift"
+``indicator_mode``  "reference" (default) | "linear" | "positive" | "absolute" | "drift"
+``indicator_calibration``  JSON file of an IndicatorCalibration (fitted on other runs; optional)
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
 least one key (``enabled = true`` for all defaults).
@@ -194,7 +195,8 @@ def _reduction(t: Table) -> dict:
            "indicator_threshold": t.get("indicator_threshold", float, 0.05, check=positive),
            "indicator_length": t.get("indicator_length", float, None, check=positive),
            "indicator_mode": t.get("indicator_mode", str, "reference",
-                                   choices=("reference", "linear", "drift"))}
+                                   choices=("reference", "linear", "positive", "absolute", "drift")),
+           "indicator_calibration": t.get("indicator_calibration", str, None)}
     key = out["key"]
     if out["basis"] == "kronecker":
         for k in ("vector", "hyper_reduction", "ecsw"):
@@ -347,10 +349,22 @@ def make_indicator(sc: Scenario, system):
     opts = reduction_options(sc)
     if not opts or not opts.get("indicator", False) or not is_reduced(system):
         return None
-    from ..reduction.indicator import ErrorIndicator
+    from ..reduction.indicator import ErrorIndicator, IndicatorCalibration
+    cal = None
+    if opts.get("indicator_calibration"):
+        import json
+        p = Path(opts["indicator_calibration"])
+        if not p.is_absolute() and getattr(sc, "path", None):
+            p = Path(sc.path).parent / p
+        try:
+            cal = IndicatorCalibration.from_dict(json.loads(p.read_text()))
+        except (OSError, ValueError, KeyError, InputError) as exc:
+            raise ScenarioError(f"{opts['key']}.indicator_calibration",
+                                f"cannot read the calibration {str(p)!r} ({exc}); give a JSON file "
+                                "written from IndicatorCalibration.to_dict()") from exc
     return ErrorIndicator(system, every=opts["indicator_every"],
                           threshold=opts["indicator_threshold"], length=opts["indicator_length"],
-                          mode=opts["indicator_mode"])
+                          mode=opts["indicator_mode"], calibration=cal)
 
 
 def build_system(sc: Scenario, model):
