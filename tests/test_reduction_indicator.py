@@ -146,3 +146,23 @@ def test_calibrated_indicator_reports_the_calibrated_estimate(plate, tmp_path):
         ErrorIndicator(red, calibration={"coef": [0, 1]})
     with pytest.raises(ancflex.errors.InputError, match="coef"):
         IndicatorCalibration([1.0], ("estimate",))
+
+
+def test_scenario_keys_mode_and_calibration_file(tmp_path):
+    import json
+
+    from ancflex.errors import ScenarioError
+    from ancflex.scenarios import build_run, load_scenario
+    from ancflex.scenarios.reduction import make_indicator
+
+    from .test_reduction_scenarios import falling_plate, write
+    cal = IndicatorCalibration([-1.0, 0.6, 0.2], spread=0.3)
+    (tmp_path / "cal.json").write_text(json.dumps(cal.to_dict()))
+    table = ('boundary = ["corner_00", "corner_11"]\nindicator_mode = "absolute"\n'
+             'indicator_calibration = "{}"\n')
+    sc = load_scenario(write(tmp_path, falling_plate("0.01", table.format("cal.json"))))
+    ob = make_indicator(sc, build_run(sc).system)
+    assert ob.mode == "absolute" and np.allclose(ob.calibration.coef, cal.coef)
+    sc = load_scenario(write(tmp_path, falling_plate("0.01", table.format("nope.json")), "bad.toml"))
+    with pytest.raises(ScenarioError, match=r"reduction\.indicator_calibration"):
+        make_indicator(sc, build_run(sc).system)
