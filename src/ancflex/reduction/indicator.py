@@ -24,7 +24,15 @@ one full tangent and one sparse factorisation (mesh-dependent, but only every ``
 By default (``mode="reference"``) ``K``, ``D`` are those of the reference state (constant, one
 factorisation); ``mode="linear"`` takes them at the current state (accurate while the error is
 small; it explodes once compressed membrane directions have negative stiffness);
+``mode="positive"`` / ``"absolute"`` take the current tangent with its negative eigen-directions
+(``K phi = w M phi``, ``w < 0``) set to zero / mirrored to ``|w|`` (``absolute`` is the best
+uncalibrated mode on the falling plate; one dense eigen-decomposition per check);
 ``mode="drift"`` drops ``K`` and ``D`` (double integral of ``M^{-1} r``; far too large).
+
+Optionally the estimate is CALIBRATED (:class:`IndicatorCalibration`): a log-linear regression of
+the true error on the indicator's features (raw estimate, time integral of the residual norm),
+fitted on other runs whose true error is known (ROMES-style). The calibrated estimate is a
+statistical model, not a physical estimate; the raw one is always stored beside it.
 
 Why it can work: the error of a reduced model is driven by the defect ``r``; the linearised
 error equation turns the defect into a displacement with the model's own inertia and stiffness
