@@ -21,6 +21,9 @@ Run (the full runs are cached by study_vector_reduction.py in ``out/vector/snaps
 
     python benchmarks/study_indicator.py --case loo:E0.08   # ... each of the five, valid, test
     python benchmarks/study_indicator.py --fit
+
+``--fit`` also writes the chosen calibration as ``<out>/calibration_chosen.json`` (the file the
+scenario key ``[reduction] indicator_calibration`` reads; use it with the ``mode`` it names).
 """
 from __future__ import annotations
 
@@ -146,6 +149,9 @@ def fit(out: Path, n: int) -> dict:
           f"{summary[best]['valid']['lo']:.2f}-{summary[best]['valid']['hi']:.2f}, test "
           f"{summary[best]['test']['lo']:.2f}-{summary[best]['test']['hi']:.2f}")
     summary["chosen"] = best
+    if variants[best] is not None:                 # ready for [reduction] indicator_calibration
+        mode, cal = variants[best]
+        (out / "calibration_chosen.json").write_text(json.dumps(cal.to_dict() | {"mode": mode}, indent=1))
     print("\ntest run, estimate / true at the reported times:")
     names = [k for k in summary if k != "chosen"]
     print("t [s] | true | " + " | ".join(names))
