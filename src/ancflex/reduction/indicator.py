@@ -329,8 +329,10 @@ class ErrorIndicator:
             rel = self.upper[-1]
         if rel > self.threshold and self.warned_at is None:
             self.warned_at = float(t)
+            what = (f"{rel:.1%} of the body size (calibrated, upper end of its scatter)"
+                    if self.calibration is not None else f"{rel:.1%} of the body size ({est:.3g} m)")
             warnings.warn(f"reduced model: the error indicator estimates a position error of "
-                          f"{rel:.1%} of the body size ({est:.3g} m) at t = {t:.4g} s, above the "
+                          f"{what} at t = {t:.4g} s, above the "
                           f"threshold {self.threshold:.1%}; enlarge the basis (more modes, POD of "
                           "related runs) or run the full model", ReductionErrorWarning, stacklevel=2)
         return rel
