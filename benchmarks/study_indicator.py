@@ -56,9 +56,10 @@ TIMES = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
 def run_case(case: str, n: int, T: float, out: Path, modes=MODES) -> dict:
     snap = Path("out/vector")
     tr = {k: V.full_run(c, T, V.H_TRAIN, snap) for k, c in V.train_configs(n).items()}
-    if case.startswith("loo:"):
+    if case.startswith(("loo:", "ins:")):                # ins: in-sample (for comparison only)
         label = case[4:]
-        sets = load_snapshot_sets([r["path"] for k, r in tr.items() if k != label])
+        sets = load_snapshot_sets([r["path"] for k, r in tr.items()
+                                   if k != label or case.startswith("ins:")])
         cfg, ref, h, every = V.train_configs(n)[label], tr[label], V.H_TRAIN, 4
     else:
         sets = load_snapshot_sets([r["path"] for r in tr.values()])
@@ -197,7 +198,8 @@ def main(argv=None):
     ap.add_argument("--mesh", type=int, default=4)
     ap.add_argument("--T", type=float, default=0.5)
     ap.add_argument("--out", default="out/indicator")
-    ap.add_argument("--case", default="", help="loo:<train label> | valid | test")
+    ap.add_argument("--case", default="", help="loo:<train label> | valid | test | ins:<train label> "
+                    "(in-sample: the basis trained on all five, for comparison)")
     ap.add_argument("--fit", action="store_true")
     ap.add_argument("--modes", default=",".join(MODES), help="indicator modes of a --case run")
     a = ap.parse_args(argv)
