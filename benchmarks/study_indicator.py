@@ -123,7 +123,7 @@ def fit(out: Path, n: int) -> dict:
     variants["residual only, calibrated on residual_integral+t"] = ("reference", cal)
     summary = {}
     print("variant | valid ratio range | test ratio range (every check, true > 0.1 %) | test: t [s] when "
-          "true / estimate / warning (margin 2) pass 5 %")
+          "true / estimate / warning (margin 2) pass 5 % | test ratio of the maxima over 0-t")
     for name, v in variants.items():
         mode, cal = (name, None) if v is None else v
         line = {}
@@ -136,12 +136,17 @@ def fit(out: Path, n: int) -> dict:
             p_est = float(t[est > 0.05][0]) if (est > 0.05).any() else None
             up = est if cal is None else cal.predict(d, margin=2.0)     # what the warning uses
             p_up = float(t[up > 0.05][0]) if (up > 0.05).any() else None
-            line[c] = dict(rows=rows, lo=lo, hi=hi, true5=p_true, est5=p_est, warn5=p_up)
+            acc = np.maximum.accumulate          # "error over 0-t", the study's own measure
+            tm = acc(np.nan_to_num(true))
+            rm = acc(est)[tm > 1e-3] / tm[tm > 1e-3]
+            line[c] = dict(rows=rows, lo=lo, hi=hi, true5=p_true, est5=p_est, warn5=p_up,
+                           running_max=(float(rm.min()), float(rm.max())))
         line["calibration"] = None if cal is None else cal.to_dict()
         summary[name] = line
         print(f"{name:55s} | {line['valid']['lo']:.2f}-{line['valid']['hi']:.2f} | "
               f"{line['test']['lo']:.2f}-{line['test']['hi']:.2f} | {line['test']['true5']} / "
-              f"{line['test']['est5']} / {line['test']['warn5']}"
+              f"{line['test']['est5']} / {line['test']['warn5']} | over 0-t: "
+              f"{line['test']['running_max'][0]:.2f}-{line['test']['running_max'][1]:.2f}"
               + ("" if cal is None else f"   [{cal.describe()}]"))
     def worst(r):
         return max(r["hi"], 1.0 / r["lo"])
