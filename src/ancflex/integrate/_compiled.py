@@ -21,7 +21,9 @@ same tolerances -- in compiled code, on a **compiled description** of the system
 
 :func:`describe` builds the description of a :class:`~ancflex.model.Model` (cable elements,
 point masses, gravity, dead loads, Rayleigh damping) or of a
-:class:`~ancflex.reduction.craig_bampton.ReducedModel` with precomputed tensors, or takes the
+:class:`~ancflex.reduction.craig_bampton.ReducedModel` with precomputed tensors or of a
+:class:`~ancflex.reduction.vector.VectorReducedModel` with a Gauss-point ECSW force
+(:func:`describe_vector_reduced`, through its ``compiled_description()``), or takes the
 system's own ``compiled_description()``; anything else (other element families, follower
 loads, drag, contact, general or nonlinear constraints, subclasses) is reported as the reason
 why the integrator keeps the Python path.  The constraint part is rebuilt at every restart
@@ -52,6 +54,7 @@ from ..elements._cable_compiled import (
 )
 from ..reduction._tensors_compiled import (
     empty_tensor_arrays,
+    point_arrays,
     tensor_arrays,
     tensor_energy,
     tensor_force_tangent,
@@ -272,6 +275,50 @@ def _describe_reduced(red) -> CompiledSystem | str:
     return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=empty_cable_arrays(model.dim), ten=ten,
                           amplitudes=[ld.amplitude for ld in model.loads], constraints=cons,
                           name=f"reduced model with {n} coordinates")
+
+
+def describe_vector_reduced(red) -> CompiledSystem | str:
+    """Description of a :class:`~ancflex.reduction.vector.VectorReducedModel` whose nonlinear
+    force is a Gauss-point ECSW sample (:class:`~ancflex.reduction.ecsw.PointECSWForce`): the
+    dense reduced ``M``, ``K_c`` (a full band; the "scalar" bands are the same matrices with
+    ``dim = 1``), the projected gravity and dead loads, and the point kernel of
+    :mod:`ancflex.reduction._tensors_compiled` (kind 2).  Other nonlinear forces (the full
+    projection, element ECSW) keep the Python path."""
+    from ..reduction.ecsw import PointECSWForce
+    from ..reduction.vector import VectorReducedModel
+    if type(red) is not VectorReducedModel:
+        return f"{type(red).__name__} is not ancflex.reduction.vector.VectorReducedModel"
+    if type(red.nonlinear) is not PointECSWForce:
+        return (f"the vector reduced model's nonlinear force ({type(red.nonlinear).__name__}) "
+                "has no compiled form (use red.hyper_reduce(snapshots, level='point'))")
+    model = red.model
+    parts = _model_parts(model, groups=False)
+    if isinstance(parts, str):
+        return parts
+    n = red.ndof
+    bw = n - 1
+    if n * bw * bw > MAX_BAND_WORK:
+        return f"{n} reduced coordinates: too many for the dense compiled path"
+    Mb = _band_of(red.mass(), n, bw)
+    Kcb = _band_of(red.constant_stiffness(), n, bw)
+    f0 = red.project_vector(model._gravity_force)
+    Fvar = np.array([red.project_vector(ld.F) for ld in model.loads],
+                    dtype=float).reshape(len(model.loads), n)
+    Fpot = f0 + Fvar.sum(axis=0)
+    a, b = model.rayleigh
+    sysd = (Mb, Kcb, np.zeros(n), np.array(red._fc0, dtype=float), f0,
+            np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
+            np.array([float(a), float(b), 0.0, float(bw), 1.0]), Mb, Kcb)
+
+    def cons():
+        return _coordinate_constraints(model, red.reduced_dofs,
+                                       lambda: red.constraint_jacobian(0.0, red.e_ref))
+
+    return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=empty_cable_arrays(model.dim),
+                          ten=point_arrays(red.nonlinear),
+                          amplitudes=[ld.amplitude for ld in model.loads], constraints=cons,
+                          name=f"vector reduced model with {n} coordinates, "
+                               f"{red.nonlinear.n_sampled} ECSW points")
 
 
 def describe(system) -> CompiledSystem | str:

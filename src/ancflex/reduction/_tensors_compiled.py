@@ -12,8 +12,20 @@ and ``S = Y Y^T``,
 
 force ``F = Sigma Y``, tangent symmetrised as in the NumPy code.  All components are stacked
 in flat arrays (:func:`tensor_arrays`), so one compiled function serves any number of them.
+
+A third kind of component (kind 2, :func:`point_arrays`) is the Gauss-point ECSW sample of a
+vector basis (:class:`~ancflex.reduction.ecsw.PointECSWForce`): per sampled membrane point
+``p`` the gradients ``r_x = A_x,p e``, ``r_y = A_y,p e`` (``A_p``: 2 x dim x n), the strains
+``E = [(r_x.r_x)/2, (r_y.r_y)/2, r_x.r_y] - E0_p``, the weighted plane-stress forces
+``s = w_p C E``, the force ``sum_p A_p^T g_p`` (``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x
++ s_1 r_y``) and the exact tangent ``sum_p w_p J_p^T C J_p + A_p^T (S_p ⊗ I) A_p`` (material
+part as ``(L^T J)^T (L^T J)`` with ``C = L L^T``; all points stacked in one BLAS product).
+Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = A`` (P, 2, dim, n), ``bvec =
+[C (9), L (9), (E0_p (3), w_p) per point]``.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -61,6 +73,128 @@ def tensor_arrays(force) -> tuple | None:
             cat(data, np.float64), np.asarray(do, dtype=np.int64),
             cat(bvec, np.float64), np.asarray(bo, dtype=np.int64),
             cat(pidx, np.int64), np.asarray(po, dtype=np.int64), int(force.dim))
+
+
+def point_arrays(force) -> tuple:
+    """Flat kernel data (one kind-2 component) of a :class:`~ancflex.reduction.ecsw.PointECSWForce`."""
+    pts = force.points
+    P, _, d, n = pts.A.shape
+    ww = np.asarray(force.w * pts.W, dtype=float)
+    per = np.concatenate([pts.E0, ww[:, None]], axis=1).ravel()
+    bvec = np.concatenate([np.asarray(pts.C, dtype=float).ravel(),
+                           np.asarray(pts.Lc, dtype=float).ravel(), per])
+    data = np.ascontiguousarray(pts.A, dtype=float).ravel()
+    return (np.array([2], dtype=np.int64), np.array([n], dtype=np.int64),
+            np.array([P], dtype=np.int64), np.zeros(1),
+            np.arange(n, dtype=np.int64), np.array([0, n], dtype=np.int64),
+            data, np.array([0, data.size], dtype=np.int64),
+            bvec, np.array([0, bvec.size], dtype=np.int64),
+            np.zeros(0, dtype=np.int64), np.array([0, 0], dtype=np.int64), int(d))
+
+
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
+def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
+    """Kind-2 component (Gauss-point ECSW, see the module docstring): add the force to ``F``
+    and, when ``want_k``, ``scale`` times the tangent to ``Ab``; returns the energy."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    n = nrs[ci]
+    P = ms[ci]
+    i0, d0, b0 = io[ci], do[ci], bo[ci]
+    nd = 2 * d
+    x = np.empty(n)
+    for k in range(n):
+        x[k] = e[idx[i0 + k]]
+    G = np.zeros(n)
+    r = np.empty(nd)
+    g = np.empty(nd)
+    Ev = np.empty(3)
+    nv = np.empty(3)
+    J = np.empty((3, n))
+    nrow = 3 + nd
+    if want_k:
+        U = np.empty((P * nrow, n))
+        V = np.empty((P * nrow, n))
+    else:
+        U = np.empty((0, n))
+        V = np.empty((0, n))
+    Uel = 0.0
+    for p in range(P):
+        base = d0 + p * nd * n
+        for ai in range(nd):
+            s_ = 0.0
+            for k in range(n):
+                s_ += data[base + ai * n + k] * x[k]
+            r[ai] = s_
+        pb = b0 + 18 + 4 * p
+        exx = 0.0
+        eyy = 0.0
+        exy = 0.0
+        for i in range(d):
+            exx += r[i] * r[i]
+            eyy += r[d + i] * r[d + i]
+            exy += r[i] * r[d + i]
+        Ev[0] = 0.5 * exx - bvec[pb]
+        Ev[1] = 0.5 * eyy - bvec[pb + 1]
+        Ev[2] = exy - bvec[pb + 2]
+        ww = bvec[pb + 3]
+        for a in range(3):
+            nv[a] = (bvec[b0 + 3 * a] * Ev[0] + bvec[b0 + 3 * a + 1] * Ev[1]
+                     + bvec[b0 + 3 * a + 2] * Ev[2])
+        Uel += 0.5 * ww * (Ev[0] * nv[0] + Ev[1] * nv[1] + Ev[2] * nv[2])
+        if energy_only:
+            continue
+        s0, s1, s2 = ww * nv[0], ww * nv[1], ww * nv[2]
+        for i in range(d):
+            g[i] = s0 * r[i] + s2 * r[d + i]
+            g[d + i] = s2 * r[i] + s1 * r[d + i]
+        for ai in range(nd):
+            gi = g[ai]
+            for k in range(n):
+                G[k] += gi * data[base + ai * n + k]
+        if not want_k:
+            continue
+        # J rows: dE_0 = r_x.A_x, dE_1 = r_y.A_y, dE_2 = r_y.A_x + r_x.A_y
+        J[:, :] = 0.0
+        for i in range(d):
+            ax = base + i * n
+            ay = base + (d + i) * n
+            rx, ry = r[i], r[d + i]
+            for k in range(n):
+                J[0, k] += rx * data[ax + k]
+                J[1, k] += ry * data[ay + k]
+                J[2, k] += ry * data[ax + k] + rx * data[ay + k]
+        row = p * nrow
+        sq = math.sqrt(ww)
+        for s in range(3):          # (L^T J)_s = sum_t L[t, s] J_t
+            l0 = bvec[b0 + 9 + s]
+            l1 = bvec[b0 + 9 + 3 + s]
+            l2 = bvec[b0 + 9 + 6 + s]
+            for k in range(n):
+                v_ = sq * (l0 * J[0, k] + l1 * J[1, k] + l2 * J[2, k])
+                U[row + s, k] = v_
+                V[row + s, k] = v_
+        for i in range(d):          # initial stress: A_a^T (S A)_a, S = [[s0, s2], [s2, s1]]
+            ax = base + i * n
+            ay = base + (d + i) * n
+            for k in range(n):
+                axk = data[ax + k]
+                ayk = data[ay + k]
+                U[row + 3 + i, k] = axk
+                V[row + 3 + i, k] = s0 * axk + s2 * ayk
+                U[row + 3 + d + i, k] = ayk
+                V[row + 3 + d + i, k] = s2 * axk + s1 * ayk
+    if energy_only:
+        return Uel
+    for k in range(n):
+        F[idx[i0 + k]] += G[k]
+    if want_k:
+        K = np.dot(np.ascontiguousarray(U.T), V)
+        for a in range(n):
+            ga = idx[i0 + a]
+            for b in range(n):
+                gb = idx[i0 + b]
+                Ab[ga, bw + gb - ga] += scale * 0.5 * (K[a, b] + K[b, a])
+    return Uel
 
 
 def empty_tensor_arrays(d: int) -> tuple:
@@ -112,6 +246,9 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
     kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
     U = 0.0
     for ci in range(kinds.size):
+        if kinds[ci] == 2:
+            U += _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, False)
+            continue
         nr = nrs[ci]
         i0, d0, p0 = io[ci], do[ci], po[ci]
         Y = np.empty((nr, d))
@@ -200,6 +337,10 @@ def tensor_energy(e, ten):
     kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
     U = 0.0
     for ci in range(kinds.size):
+        if kinds[ci] == 2:
+            U += _points_force_tangent(e, ten, ci, np.empty(0), np.empty((0, 0)), 0, 0.0,
+                                       False, True)
+            continue
         nr = nrs[ci]
         Y = np.empty((nr, d))
         S = np.empty(nr * nr)

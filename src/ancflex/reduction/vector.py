@@ -459,6 +459,12 @@ class VectorReducedModel(ReducedModel):
             return None, None
         return super().external_jacobians(t, e, de)
 
+    def compiled_description(self):
+        """The compiled integrator's description of this model (Gauss-point ECSW force only),
+        or the reason why there is none (see :func:`ancflex.integrate._compiled.describe`)."""
+        from ..integrate._compiled import describe_vector_reduced
+        return describe_vector_reduced(self)
+
     def precompute_tensors(self, **options) -> None:
         raise InputError("precomputed reduced tensors exist for Kronecker bases T = T_s ⊗ I only; "
                          "for a vector basis use hyper-reduction: red.hyper_reduce(snapshots) (ECSW)")
