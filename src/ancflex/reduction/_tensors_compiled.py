@@ -104,9 +104,10 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     x = np.empty(n)
     for k in range(n):
         x[k] = e[idx[i0 + k]]
-    G = np.zeros(n)
-    r = np.empty(nd)
-    g = np.empty(nd)
+    # all gradients at once, r[(p, a, i)] = (A x)[(p, a, i)]: one BLAS matrix-vector product
+    A2 = data[d0:d0 + P * nd * n].reshape((P * nd, n))
+    R = np.dot(A2, x)
+    g = np.empty(P * nd)
     Ev = np.empty(3)
     nv = np.empty(3)
     J = np.empty((3, n))
@@ -120,11 +121,7 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     Uel = 0.0
     for p in range(P):
         base = d0 + p * nd * n
-        for ai in range(nd):
-            s_ = 0.0
-            for k in range(n):
-                s_ += data[base + ai * n + k] * x[k]
-            r[ai] = s_
+        r = R[p * nd:(p + 1) * nd]
         pb = b0 + 18 + 4 * p
         exx = 0.0
         eyy = 0.0
@@ -145,12 +142,8 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
             continue
         s0, s1, s2 = ww * nv[0], ww * nv[1], ww * nv[2]
         for i in range(d):
-            g[i] = s0 * r[i] + s2 * r[d + i]
-            g[d + i] = s2 * r[i] + s1 * r[d + i]
-        for ai in range(nd):
-            gi = g[ai]
-            for k in range(n):
-                G[k] += gi * data[base + ai * n + k]
+            g[p * nd + i] = s0 * r[i] + s2 * r[d + i]
+            g[p * nd + d + i] = s2 * r[i] + s1 * r[d + i]
         if not want_k:
             continue
         # J rows: dE_0 = r_x.A_x, dE_1 = r_y.A_y, dE_2 = r_y.A_x + r_x.A_y
@@ -185,6 +178,7 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
                 V[row + 3 + d + i, k] = s2 * axk + s1 * ayk
     if energy_only:
         return Uel
+    G = np.dot(g, A2)                 # sum_p A_p^T g_p: one BLAS product
     for k in range(n):
         F[idx[i0 + k]] += G[k]
     if want_k:

@@ -1,0 +1,104 @@
+"""Issues 8 and 10: the vector-basis + Gauss-point ECSW reduced falling plate on the compiled
+integrator path against the full model of the same mesh, side by side in one run.
+
+Same basis and training as ``bench_reduction_vector.py`` (boundary constraint modes of
+corner_00 + corner_11, 3 Kronecker modes, 27 vector POD vectors = 60 DOF; POD and point ECSW
+trained on two OTHER full runs: E = 0.08 MPa and tilted +15 deg, h = 1e-3 s over 0-T_train).
+Then the seed's plate is run at the same step h over 0-T:
+
+* full model, modified Newton (its fastest setting: sparse path with the fixed coordinates
+  eliminated, CHOLMOD, compiled plate kernel);
+* reduced + point ECSW, modified Newton, Python integrator (``compiled=False``);
+* reduced + point ECSW, modified Newton, compiled integrator (``compiled=True``), after one
+  short warm-up run that loads the numba cache (compilation is not counted; it is cached on
+  disk and paid once per machine).
+
+Printed: integration wall times, Newton iterations, full / reduced ratio, and the largest
+corner error of each reduced run against the full one (in units of the plate size).
+All in one BLAS thread (threadpoolctl), so the ratio does not depend on the machine's cores.
+
+Run: ``python benchmarks/bench_reduction_vector_compiled.py [--mesh 8] [--T 0.1]
+[--T-train 0.25] [--h 2.5e-4] [--tol 1e-2] [--repeat 3]``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ancflex.integrate import simulate
+from ancflex.reduction.vector import VectorPOD, reduce_vector
+
+_here = Path(__file__).resolve().parent
+_spec = importlib.util.spec_from_file_location("study_falling_plate", _here / "study_falling_plate.py")
+S = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = S
+_spec.loader.exec_module(S)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", type=int, default=8)
+    ap.add_argument("--T", type=float, default=0.1)
+    ap.add_argument("--T-train", type=float, default=0.25)
+    ap.add_argument("--h", type=float, default=2.5e-4)
+    ap.add_argument("--tol", type=float, default=1e-2)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="compiled reduced runs (the fastest counts; the others show the noise)")
+    a = ap.parse_args(argv)
+    n = a.mesh
+    with threadpool_limits(1):
+        t0 = time.perf_counter()
+        sets = []
+        for cfg in (S.Config(n, E=0.8e5), S.Config(n, tilt_deg=15.0)):
+            m, _ = S.build(cfg)
+            sets.append(simulate(m, (0.0, a.T_train), 1e-3, rho_inf=S.RHO_INF, progress=False).q)
+        print(f"training: 2 full {n}x{n} runs of {a.T_train} s at h = 1e-3 "
+              f"({time.perf_counter() - t0:.0f} s)")
+        model, body = S.build(S.Config(n))
+        idx = S.corner_dofs(model, body)
+        t1 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            red = reduce_vector(model, boundary=list(S.SEED_BOUNDARY), modes=3,
+                                vector=[VectorPOD(sets, n_vectors=27)])
+        ec = red.hyper_reduce([s[::4] for s in sets], tol=a.tol, level="point")
+        print(f"reduced: {red.ndof} DOF, {ec.summary()}, setup {time.perf_counter() - t1:.1f} s")
+        t2 = time.perf_counter()
+        simulate(red, (0.0, 10 * a.h), a.h, rho_inf=S.RHO_INF, progress=False,
+                 newton="modified", compiled=True)
+        print(f"compiled path warm-up (numba cache load or compile): {time.perf_counter() - t2:.1f} s")
+
+        def run(system, compiled):
+            sol = simulate(system, (0.0, a.T), a.h, rho_inf=S.RHO_INF, progress=False,
+                           newton="modified", compiled=compiled)
+            assert sol.stats["compiled"] is (compiled is True), sol.stats["compiled"]
+            P = (sol.q @ red.T[idx].T) if system is red else sol.q[:, idx]
+            return sol.stats["wall_time"], P.reshape(-1, 4, 3), sol.stats["n_newton"]
+
+        rows = [("full, modified Newton (CHOLMOD)", model.ndof, *run(model, "auto"))]
+        rows.append(("reduced + point ECSW, Python", red.ndof, *run(red, False)))
+        comp = [run(red, True) for _ in range(max(1, a.repeat))]
+        walls = [c[0] for c in comp]
+        best = int(np.argmin(walls))
+        rows.append(("reduced + point ECSW, compiled", red.ndof, *comp[best]))
+    ref = rows[0][3]
+    full_wall = rows[0][2]
+    print(f"\n{n}x{n} falling plate, 0-{a.T} s, h = {a.h}, modified Newton, one BLAS thread")
+    print(f"{'run':34s} {'DOF':>5s} {'wall [s]':>9s} {'Newton':>7s} {'corner err / 0.3 m':>19s} "
+          f"{'full / this':>12s}")
+    for label, nd, w, P, nn in rows:
+        err = float(np.max(np.linalg.norm(P - ref, axis=2))) / S.L
+        print(f"{label:34s} {nd:5d} {w:9.3f} {nn:7d} {err:19.2e} {full_wall / w:12.1f}")
+    print(f"compiled reduced runs: {', '.join(f'{w:.3f}' for w in walls)} s "
+          f"(ratio {full_wall / max(walls):.1f}-{full_wall / min(walls):.1f}x)")
+
+
+if __name__ == "__main__":
+    main()
