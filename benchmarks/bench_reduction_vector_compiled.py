@@ -7,10 +7,10 @@ trained on two OTHER full runs: E = 0.08 MPa and tilted +15 deg, h = 1e-3 s over
 Then the seed's plate is run at the same step h over 0-T:
 
 * full model, modified Newton (its fastest setting: sparse path with the fixed coordinates
-  eliminated, CHOLMOD, compiled plate kernel);
+  eliminated, CHOLMOD, compiled plate kernel), ``--repeat`` times, the fastest counts;
 * reduced + point ECSW, modified Newton, Python integrator (``compiled=False``);
-* reduced + point ECSW, modified Newton, compiled integrator (``compiled=True``), after one
-  short warm-up run that loads the numba cache (compilation is not counted; it is cached on
+* reduced + point ECSW, modified Newton, compiled integrator (``compiled=True``),
+  ``--repeat`` times, the fastest counts, after one short warm-up run that loads the numba cache (compilation is not counted; it is cached on
   disk and paid once per machine).
 
 Printed: integration wall times, Newton iterations, full / reduced ratio, and the largest
@@ -50,7 +50,7 @@ def main(argv=None):
     ap.add_argument("--h", type=float, default=2.5e-4)
     ap.add_argument("--tol", type=float, default=1e-2)
     ap.add_argument("--repeat", type=int, default=3,
-                    help="compiled reduced runs (the fastest counts; the others show the noise)")
+                    help="full and compiled reduced runs (the fastest of each counts)")
     a = ap.parse_args(argv)
     n = a.mesh
     with threadpool_limits(1):
@@ -82,12 +82,16 @@ def main(argv=None):
             P = (sol.q @ red.T[idx].T) if system is red else sol.q[:, idx]
             return sol.stats["wall_time"], P.reshape(-1, 4, 3), sol.stats["n_newton"]
 
-        rows = [("full, modified Newton (CHOLMOD)", model.ndof, *run(model, "auto"))]
+        def best_of(system, compiled):
+            runs = [run(system, compiled) for _ in range(max(1, a.repeat))]
+            walls = [r[0] for r in runs]
+            return runs[int(np.argmin(walls))], walls
+
+        full, full_walls = best_of(model, "auto")
+        rows = [("full, modified Newton (CHOLMOD)", model.ndof, *full)]
         rows.append(("reduced + point ECSW, Python", red.ndof, *run(red, False)))
-        comp = [run(red, True) for _ in range(max(1, a.repeat))]
-        walls = [c[0] for c in comp]
-        best = int(np.argmin(walls))
-        rows.append(("reduced + point ECSW, compiled", red.ndof, *comp[best]))
+        comp, walls = best_of(red, True)
+        rows.append(("reduced + point ECSW, compiled", red.ndof, *comp))
     ref = rows[0][3]
     full_wall = rows[0][2]
     print(f"\n{n}x{n} falling plate, 0-{a.T} s, h = {a.h}, modified Newton, one BLAS thread")
@@ -96,8 +100,10 @@ def main(argv=None):
     for label, nd, w, P, nn in rows:
         err = float(np.max(np.linalg.norm(P - ref, axis=2))) / S.L
         print(f"{label:34s} {nd:5d} {w:9.3f} {nn:7d} {err:19.2e} {full_wall / w:12.1f}")
-    print(f"compiled reduced runs: {', '.join(f'{w:.3f}' for w in walls)} s "
-          f"(ratio {full_wall / max(walls):.1f}-{full_wall / min(walls):.1f}x)")
+    print(f"full runs: {', '.join(f'{w:.3f}' for w in full_walls)} s; compiled reduced runs: "
+          f"{', '.join(f'{w:.3f}' for w in walls)} s (the fastest of each counts)")
+    print(f"full / reduced compiled: {full_wall / min(walls):.1f}x (spread "
+          f"{min(full_walls) / max(walls):.1f}-{max(full_walls) / min(walls):.1f}x)")
 
 
 if __name__ == "__main__":

@@ -306,9 +306,12 @@ def describe_vector_reduced(red) -> CompiledSystem | str:
                     dtype=float).reshape(len(model.loads), n)
     Fpot = f0 + Fvar.sum(axis=0)
     a, b = model.rayleigh
-    sysd = (Mb, Kcb, np.zeros(n), np.array(red._fc0, dtype=float), f0,
-            np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
-            np.array([float(a), float(b), 0.0, float(bw), 1.0]), Mb, Kcb)
+    # K_c e - f_c0 written as K_c (e - e_ref) - (f_c0 - K_c e_ref): the elastic energy then
+    # comes from the same product (ray[2] = 1), no second matrix-vector product per force
+    e_ref = np.array(red.e_ref, dtype=float)
+    kshift = np.array(red._fc0, dtype=float) - red.constant_stiffness() @ e_ref
+    sysd = (Mb, Kcb, e_ref, kshift, f0, np.ascontiguousarray(Fvar), e_ref.copy(), Fpot,
+            np.array([float(a), float(b), 1.0, float(bw), 1.0]), Mb, Kcb)
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,
@@ -370,6 +373,13 @@ def _kron_matvec(sysd, which, x, y, alpha):
     bws = int(sysd[8][3])
     d = int(sysd[8][4])
     ns = Sb.shape[0]
+    if d == 1:                # a dense (vector) reduced matrix: contiguous, vectorised rows
+        for s_ in range(ns):
+            acc = 0.0
+            for t in range(max(0, s_ - bws), min(ns, s_ + bws + 1)):
+                acc += Sb[s_, bws + t - s_] * x[t]
+            y[s_] += alpha * acc
+        return
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
         t1 = min(ns, s_ + bws + 1)
@@ -388,6 +398,13 @@ def _kron_dot(sysd, which, x, z):
     d = int(sysd[8][4])
     ns = Sb.shape[0]
     tot = 0.0
+    if d == 1:
+        for s_ in range(ns):
+            acc = 0.0
+            for t in range(max(0, s_ - bws), min(ns, s_ + bws + 1)):
+                acc += Sb[s_, bws + t - s_] * x[t]
+            tot += z[s_] * acc
+        return tot
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
         t1 = min(ns, s_ + bws + 1)
@@ -426,6 +443,24 @@ def _band_lu(L, bw):
     return pmin / pmax if pmax > 0.0 else 0.0
 
 
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _band_solve_fm(L, bw, b):
+    """:func:`_band_solve` with reassociated (vectorised) row sums: used for the dense
+    matrices of vector reduced models only (``dim = 1`` in the description), so the
+    round-off of every other system stays as it was."""
+    n = b.size
+    for i in range(n):
+        s = 0.0
+        for k in range(max(0, i - bw), i):
+            s += L[i, bw + k - i] * b[k]
+        b[i] -= s
+    for i in range(n - 1, -1, -1):
+        s = 0.0
+        for j in range(i + 1, min(n, i + bw + 1)):
+            s += L[i, bw + j - i] * b[j]
+        b[i] = (b[i] - s) / L[i, bw]
+
+
 @njit(cache=True, no_cpython_wrapper=True)
 def _band_solve(L, bw, b):
     n = b.size
@@ -455,7 +490,7 @@ def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k, dq):
         dq[i] = q[i] - qref[i]
     F[:] = 0.0
     _kron_matvec(sysd, 1, dq, F, 1.0)
-    if ray[2] != 0.0:              # e_ref = q_ref, k_shift = 0: reuse K_c d
+    if ray[2] != 0.0:              # e_ref = q_ref: reuse K_c d (before k_shift)
         Uc = 0.0
         for i in range(n):
             Uc += dq[i] * F[i]
@@ -664,7 +699,10 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
-        _band_solve(LU, bw, xf)
+        if sysd[8][4] == 1.0:
+            _band_solve_fm(LU, bw, xf)
+        else:
+            _band_solve(LU, bw, xf)
         for ii in range(free.size):
             dq[free[ii]] = xf[ii]
         for j in range(m):            # (A dq)_c: only the held rows
