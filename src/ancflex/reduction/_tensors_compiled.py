@@ -20,8 +20,9 @@ vector basis (:class:`~ancflex.reduction.ecsw.PointECSWForce`): per sampled memb
 ``s = w_p C E``, the force ``sum_p A_p^T g_p`` (``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x
 + s_1 r_y``) and the exact tangent ``sum_p w_p J_p^T C J_p + A_p^T (S_p ⊗ I) A_p`` (material
 part as ``(L^T J)^T (L^T J)`` with ``C = L L^T``; all points stacked in one BLAS product).
-Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = A`` (P, 2, dim, n), ``bvec =
-[C (9), L (9), (E0_p (3), w_p) per point]``.
+Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = [A (P, 2, dim, n), then per
+direction i the packed block A[:, :, i, cols_i]]``, ``pidx = [len(cols_i) per i, cols_0,
+cols_1, ...]``, ``bvec = [C (9), L (9), (E0_p (3), w_p) per point]``.
 """
 from __future__ import annotations
 
@@ -83,13 +84,20 @@ def point_arrays(force) -> tuple:
     per = np.concatenate([pts.E0, ww[:, None]], axis=1).ravel()
     bvec = np.concatenate([np.asarray(pts.C, dtype=float).ravel(),
                            np.asarray(pts.Lc, dtype=float).ravel(), per])
-    data = np.ascontiguousarray(pts.A, dtype=float).ravel()
+    A = np.ascontiguousarray(pts.A, dtype=float)
+    # per direction i the columns whose field has an i component: Kronecker columns (the
+    # constraint modes, T_s ⊗ I) have one direction only, so the gradients and the force
+    # are evaluated on the packed blocks A[:, :, i, cols_i] (fewer multiply-adds, less memory)
+    cols = [np.flatnonzero(np.any(A[:, :, i, :] != 0.0, axis=(0, 1))) for i in range(d)]
+    packed = [np.ascontiguousarray(A[:, :, i][:, :, c]).ravel() for i, c in enumerate(cols)]
+    data = np.concatenate([A.ravel()] + packed)
+    pidx = np.concatenate([[c.size for c in cols]] + cols).astype(np.int64)
     return (np.array([2], dtype=np.int64), np.array([n], dtype=np.int64),
             np.array([P], dtype=np.int64), np.zeros(1),
             np.arange(n, dtype=np.int64), np.array([0, n], dtype=np.int64),
             data, np.array([0, data.size], dtype=np.int64),
             bvec, np.array([0, bvec.size], dtype=np.int64),
-            np.zeros(0, dtype=np.int64), np.array([0, 0], dtype=np.int64), int(d))
+            pidx, np.array([0, pidx.size], dtype=np.int64), int(d))
 
 
 @njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
@@ -104,9 +112,23 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     x = np.empty(n)
     for k in range(n):
         x[k] = e[idx[i0 + k]]
-    # all gradients at once, r[(p, a, i)] = (A x)[(p, a, i)]: one BLAS matrix-vector product
-    A2 = data[d0:d0 + P * nd * n].reshape((P * nd, n))
-    R = np.dot(A2, x)
+    # all gradients at once, r[(p, a, i)]: one BLAS matrix-vector product per direction on
+    # the packed block of the columns with an i component (layout in point_arrays)
+    p0 = po[ci]
+    R = np.empty(P * nd)
+    off = d0 + P * nd * n
+    c0 = p0 + d
+    for i in range(d):
+        mi = pidx[p0 + i]
+        xi = np.empty(mi)
+        for k in range(mi):
+            xi[k] = x[pidx[c0 + k]]
+        Ri = np.dot(data[off:off + 2 * P * mi].reshape((2 * P, mi)), xi)
+        for p in range(P):
+            R[p * nd + i] = Ri[2 * p]
+            R[p * nd + d + i] = Ri[2 * p + 1]
+        off += 2 * P * mi
+        c0 += mi
     g = np.empty(P * nd)
     Ev = np.empty(3)
     nv = np.empty(3)
@@ -178,7 +200,20 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
                 V[row + 3 + d + i, k] = s2 * axk + s1 * ayk
     if energy_only:
         return Uel
-    G = np.dot(g, A2)                 # sum_p A_p^T g_p: one BLAS product
+    G = np.zeros(n)                   # sum_p A_p^T g_p: one BLAS product per direction
+    off = d0 + P * nd * n
+    c0 = p0 + d
+    gi = np.empty(2 * P)
+    for i in range(d):
+        mi = pidx[p0 + i]
+        for p in range(P):
+            gi[2 * p] = g[p * nd + i]
+            gi[2 * p + 1] = g[p * nd + d + i]
+        Gi = np.dot(gi, data[off:off + 2 * P * mi].reshape((2 * P, mi)))
+        for k in range(mi):
+            G[pidx[c0 + k]] += Gi[k]
+        off += 2 * P * mi
+        c0 += mi
     for k in range(n):
         F[idx[i0 + k]] += G[k]
     if want_k:
