@@ -375,9 +375,12 @@ def _kron_matvec(sysd, which, x, y, alpha):
     ns = Sb.shape[0]
     if d == 1:                # a dense (vector) reduced matrix: contiguous, vectorised rows
         for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            row = Sb[s_, bws + t0 - s_:bws + min(ns, s_ + bws + 1) - s_]
+            xs = x[t0:t0 + row.size]
             acc = 0.0
-            for t in range(max(0, s_ - bws), min(ns, s_ + bws + 1)):
-                acc += Sb[s_, bws + t - s_] * x[t]
+            for t in range(row.size):       # zero-based: no negative-index wraparound test
+                acc += row[t] * xs[t]
             y[s_] += alpha * acc
         return
     for s_ in range(ns):
@@ -400,9 +403,12 @@ def _kron_dot(sysd, which, x, z):
     tot = 0.0
     if d == 1:
         for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            row = Sb[s_, bws + t0 - s_:bws + min(ns, s_ + bws + 1) - s_]
+            xs = x[t0:t0 + row.size]
             acc = 0.0
-            for t in range(max(0, s_ - bws), min(ns, s_ + bws + 1)):
-                acc += Sb[s_, bws + t - s_] * x[t]
+            for t in range(row.size):
+                acc += row[t] * xs[t]
             tot += z[s_] * acc
         return tot
     for s_ in range(ns):
@@ -450,14 +456,20 @@ def _band_solve_fm(L, bw, b):
     round-off of every other system stays as it was."""
     n = b.size
     for i in range(n):
+        k0 = max(0, i - bw)
+        row = L[i, bw + k0 - i:bw]
+        bk = b[k0:i]
         s = 0.0
-        for k in range(max(0, i - bw), i):
-            s += L[i, bw + k - i] * b[k]
+        for k in range(row.size):           # zero-based: no negative-index wraparound test
+            s += row[k] * bk[k]
         b[i] -= s
     for i in range(n - 1, -1, -1):
+        j1 = min(n, i + bw + 1)
+        row = L[i, bw + 1:bw + j1 - i]
+        bj = b[i + 1:j1]
         s = 0.0
-        for j in range(i + 1, min(n, i + bw + 1)):
-            s += L[i, bw + j - i] * b[j]
+        for j in range(row.size):
+            s += row[j] * bj[j]
         b[i] = (b[i] - s) / L[i, bw]
 
 
