@@ -112,24 +112,24 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     x = np.empty(n)
     for k in range(n):
         x[k] = e[idx[i0 + k]]
-    # all gradients at once, r[(p, a, i)]: one BLAS matrix-vector product per direction on
-    # the packed block of the columns with an i component (layout in point_arrays)
+    # per direction i the packed rows A[p, a, i, cols_i] (layout in point_arrays); gradients
+    # and force in one pass over each point's rows (read once, zero-based vectorised loops)
     p0 = po[ci]
-    R = np.empty(P * nd)
+    offs = np.empty(d, dtype=np.int64)
+    mis = np.empty(d, dtype=np.int64)
+    cst = np.empty(d, dtype=np.int64)
+    xs = np.empty((d, n))
+    Gd = np.zeros((d, n))
     off = d0 + P * nd * n
     c0 = p0 + d
     for i in range(d):
         mi = pidx[p0 + i]
-        xi = np.empty(mi)
+        offs[i], mis[i], cst[i] = off, mi, c0
         for k in range(mi):
-            xi[k] = x[pidx[c0 + k]]
-        Ri = np.dot(data[off:off + 2 * P * mi].reshape((2 * P, mi)), xi)
-        for p in range(P):
-            R[p * nd + i] = Ri[2 * p]
-            R[p * nd + d + i] = Ri[2 * p + 1]
+            xs[i, k] = x[pidx[c0 + k]]
         off += 2 * P * mi
         c0 += mi
-    g = np.empty(P * nd)
+    r = np.empty(nd)
     Ev = np.empty(3)
     nv = np.empty(3)
     J = np.empty((3, n))
@@ -143,7 +143,18 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     Uel = 0.0
     for p in range(P):
         base = d0 + p * nd * n
-        r = R[p * nd:(p + 1) * nd]
+        for i in range(d):
+            mi = mis[i]
+            bx = data[offs[i] + 2 * p * mi:offs[i] + (2 * p + 1) * mi]
+            by = data[offs[i] + (2 * p + 1) * mi:offs[i] + (2 * p + 2) * mi]
+            xi = xs[i, :mi]
+            sx = 0.0
+            sy = 0.0
+            for k in range(mi):
+                sx += bx[k] * xi[k]
+                sy += by[k] * xi[k]
+            r[i] = sx
+            r[d + i] = sy
         pb = b0 + 18 + 4 * p
         exx = 0.0
         eyy = 0.0
@@ -164,8 +175,14 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
             continue
         s0, s1, s2 = ww * nv[0], ww * nv[1], ww * nv[2]
         for i in range(d):
-            g[p * nd + i] = s0 * r[i] + s2 * r[d + i]
-            g[p * nd + d + i] = s2 * r[i] + s1 * r[d + i]
+            gx = s0 * r[i] + s2 * r[d + i]
+            gy = s2 * r[i] + s1 * r[d + i]
+            mi = mis[i]
+            bx = data[offs[i] + 2 * p * mi:offs[i] + (2 * p + 1) * mi]
+            by = data[offs[i] + (2 * p + 1) * mi:offs[i] + (2 * p + 2) * mi]
+            Gi = Gd[i, :mi]
+            for k in range(mi):
+                Gi[k] += gx * bx[k] + gy * by[k]
         if not want_k:
             continue
         # J rows: dE_0 = r_x.A_x, dE_1 = r_y.A_y, dE_2 = r_y.A_x + r_x.A_y
@@ -200,20 +217,10 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
                 V[row + 3 + d + i, k] = s2 * axk + s1 * ayk
     if energy_only:
         return Uel
-    G = np.zeros(n)                   # sum_p A_p^T g_p: one BLAS product per direction
-    off = d0 + P * nd * n
-    c0 = p0 + d
-    gi = np.empty(2 * P)
+    G = np.zeros(n)
     for i in range(d):
-        mi = pidx[p0 + i]
-        for p in range(P):
-            gi[2 * p] = g[p * nd + i]
-            gi[2 * p + 1] = g[p * nd + d + i]
-        Gi = np.dot(gi, data[off:off + 2 * P * mi].reshape((2 * P, mi)))
-        for k in range(mi):
-            G[pidx[c0 + k]] += Gi[k]
-        off += 2 * P * mi
-        c0 += mi
+        for k in range(mis[i]):
+            G[pidx[cst[i] + k]] += Gd[i, k]
     for k in range(n):
         F[idx[i0 + k]] += G[k]
     if want_k:
