@@ -92,6 +92,13 @@ def main(argv=None):
         rows.append(("reduced + point ECSW, Python", red.ndof, *run(red, False)))
         comp, walls = best_of(red, True)
         rows.append(("reduced + point ECSW, compiled", red.ndof, *comp))
+        # fixed cost of a run (set-up, start values, output): the same runs over 4 steps
+        fixed = []
+        for system, compiled in ((model, "auto"), (red, True)):
+            fixed.append(min(simulate(system, (0.0, 4 * a.h), a.h, rho_inf=S.RHO_INF,
+                                      progress=False, newton="modified",
+                                      compiled=compiled).stats["wall_time"]
+                             for _ in range(max(1, a.repeat))))
     ref = rows[0][3]
     full_wall = rows[0][2]
     print(f"\n{n}x{n} falling plate, 0-{a.T} s, h = {a.h}, modified Newton, one BLAS thread")
@@ -104,6 +111,9 @@ def main(argv=None):
           f"{', '.join(f'{w:.3f}' for w in walls)} s (the fastest of each counts)")
     print(f"full / reduced compiled: {full_wall / min(walls):.1f}x (spread "
           f"{min(full_walls) / max(walls):.1f}-{max(full_walls) / min(walls):.1f}x)")
+    ff, fr = fixed
+    print(f"fixed cost of a 4-step run: full {ff * 1e3:.1f} ms, reduced compiled {fr * 1e3:.1f} ms; "
+          f"per step without it: {(full_wall - ff) / (min(walls) - fr):.1f}x")
 
 
 if __name__ == "__main__":
