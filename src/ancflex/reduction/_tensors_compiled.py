@@ -20,9 +20,10 @@ vector basis (:class:`~ancflex.reduction.ecsw.PointECSWForce`): per sampled memb
 ``s = w_p C E``, the force ``sum_p A_p^T g_p`` (``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x
 + s_1 r_y``) and the exact tangent ``sum_p w_p J_p^T C J_p + A_p^T (S_p ⊗ I) A_p`` (material
 part as ``(L^T J)^T (L^T J)`` with ``C = L L^T``; all points stacked in one BLAS product).
-Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = [A (P, 2, dim, n), then per
-direction i the packed block A[:, :, i, cols_i]]``, ``pidx = [len(cols_i) per i, cols_0,
-cols_1, ...]``, ``bvec = [C (9), L (9), (E0_p (3), w_p) per point]``.
+Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = [A (P, 2, dim, n), B (P, 2,
+dim, m)]`` with ``B[p, a, i, k] = A[p, a, i, cols_i[k]]`` (``cols_i``: the columns with an
+``i`` component, padded to a common width ``m`` with zero coefficients), ``pidx = [m,
+cols (dim, m)]``, ``bvec = [C (9), L (9), (E0_p (3), w_p) per point]``.
 """
 from __future__ import annotations
 
@@ -89,9 +90,14 @@ def point_arrays(force) -> tuple:
     # constraint modes, T_s ⊗ I) have one direction only, so the gradients and the force
     # are evaluated on the packed blocks A[:, :, i, cols_i] (fewer multiply-adds, less memory)
     cols = [np.flatnonzero(np.any(A[:, :, i, :] != 0.0, axis=(0, 1))) for i in range(d)]
-    packed = [np.ascontiguousarray(A[:, :, i][:, :, c]).ravel() for i, c in enumerate(cols)]
-    data = np.concatenate([A.ravel()] + packed)
-    pidx = np.concatenate([[c.size for c in cols]] + cols).astype(np.int64)
+    m = max(c.size for c in cols)
+    B = np.zeros((P, 2, d, m))          # padded to a common width with zero coefficients
+    cpad = np.zeros((d, m), dtype=np.int64)
+    for i, c in enumerate(cols):
+        B[:, :, i, :c.size] = A[:, :, i][:, :, c]
+        cpad[i, :c.size] = c
+    data = np.concatenate([A.ravel(), B.ravel()])
+    pidx = np.concatenate([[m], cpad.ravel()]).astype(np.int64)
     return (np.array([2], dtype=np.int64), np.array([n], dtype=np.int64),
             np.array([P], dtype=np.int64), np.zeros(1),
             np.arange(n, dtype=np.int64), np.array([0, n], dtype=np.int64),
@@ -112,23 +118,17 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     x = np.empty(n)
     for k in range(n):
         x[k] = e[idx[i0 + k]]
-    # per direction i the packed rows A[p, a, i, cols_i] (layout in point_arrays); gradients
-    # and force in one pass over each point's rows (read once, zero-based vectorised loops)
+    # per direction i the packed rows B[p, (a, i), k] = A[p, a, i, cols_i[k]] (layout in
+    # point_arrays); gradients and force in one pass over each point's rows (read once)
     p0 = po[ci]
-    offs = np.empty(d, dtype=np.int64)
-    mis = np.empty(d, dtype=np.int64)
-    cst = np.empty(d, dtype=np.int64)
-    xs = np.empty((d, n))
-    Gd = np.zeros((d, n))
+    m = pidx[p0]
     off = d0 + P * nd * n
-    c0 = p0 + d
+    B = data[off:off + P * nd * m].reshape((P, nd, m))
+    xs = np.empty((d, m))
     for i in range(d):
-        mi = pidx[p0 + i]
-        offs[i], mis[i], cst[i] = off, mi, c0
-        for k in range(mi):
-            xs[i, k] = x[pidx[c0 + k]]
-        off += 2 * P * mi
-        c0 += mi
+        for k in range(m):
+            xs[i, k] = x[pidx[p0 + 1 + i * m + k]]
+    Gd = np.zeros((d, m))
     r = np.empty(nd)
     Ev = np.empty(3)
     nv = np.empty(3)
@@ -144,15 +144,11 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     for p in range(P):
         base = d0 + p * nd * n
         for i in range(d):
-            mi = mis[i]
-            bx = data[offs[i] + 2 * p * mi:offs[i] + (2 * p + 1) * mi]
-            by = data[offs[i] + (2 * p + 1) * mi:offs[i] + (2 * p + 2) * mi]
-            xi = xs[i, :mi]
             sx = 0.0
             sy = 0.0
-            for k in range(mi):
-                sx += bx[k] * xi[k]
-                sy += by[k] * xi[k]
+            for k in range(m):
+                sx += B[p, i, k] * xs[i, k]
+                sy += B[p, d + i, k] * xs[i, k]
             r[i] = sx
             r[d + i] = sy
         pb = b0 + 18 + 4 * p
@@ -177,12 +173,8 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
         for i in range(d):
             gx = s0 * r[i] + s2 * r[d + i]
             gy = s2 * r[i] + s1 * r[d + i]
-            mi = mis[i]
-            bx = data[offs[i] + 2 * p * mi:offs[i] + (2 * p + 1) * mi]
-            by = data[offs[i] + (2 * p + 1) * mi:offs[i] + (2 * p + 2) * mi]
-            Gi = Gd[i, :mi]
-            for k in range(mi):
-                Gi[k] += gx * bx[k] + gy * by[k]
+            for k in range(m):
+                Gd[i, k] += gx * B[p, i, k] + gy * B[p, d + i, k]
         if not want_k:
             continue
         # J rows: dE_0 = r_x.A_x, dE_1 = r_y.A_y, dE_2 = r_y.A_x + r_x.A_y
@@ -219,8 +211,8 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
         return Uel
     G = np.zeros(n)
     for i in range(d):
-        for k in range(mis[i]):
-            G[pidx[cst[i] + k]] += Gd[i, k]
+        for k in range(m):
+            G[pidx[p0 + 1 + i * m + k]] += Gd[i, k]
     for k in range(n):
         F[idx[i0 + k]] += G[k]
     if want_k:
