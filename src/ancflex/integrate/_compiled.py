@@ -21,7 +21,9 @@ same tolerances -- in compiled code, on a **compiled description** of the system
 
 :func:`describe` builds the description of a :class:`~ancflex.model.Model` (cable elements,
 point masses, gravity, dead loads, Rayleigh damping) or of a
-:class:`~ancflex.reduction.craig_bampton.ReducedModel` with precomputed tensors, or takes the
+:class:`~ancflex.reduction.craig_bampton.ReducedModel` with precomputed tensors or of a
+:class:`~ancflex.reduction.vector.VectorReducedModel` with a Gauss-point ECSW force
+(:func:`describe_vector_reduced`, through its ``compiled_description()``), or takes the
 system's own ``compiled_description()``; anything else (other element families, follower
 loads, drag, contact, general or nonlinear constraints, subclasses) is reported as the reason
 why the integrator keeps the Python path.  The constraint part is rebuilt at every restart
@@ -52,6 +54,7 @@ from ..elements._cable_compiled import (
 )
 from ..reduction._tensors_compiled import (
     empty_tensor_arrays,
+    point_arrays,
     tensor_arrays,
     tensor_energy,
     tensor_force_tangent,
@@ -274,6 +277,53 @@ def _describe_reduced(red) -> CompiledSystem | str:
                           name=f"reduced model with {n} coordinates")
 
 
+def describe_vector_reduced(red) -> CompiledSystem | str:
+    """Description of a :class:`~ancflex.reduction.vector.VectorReducedModel` whose nonlinear
+    force is a Gauss-point ECSW sample (:class:`~ancflex.reduction.ecsw.PointECSWForce`): the
+    dense reduced ``M``, ``K_c`` (a full band; the "scalar" bands are the same matrices with
+    ``dim = 1``), the projected gravity and dead loads, and the point kernel of
+    :mod:`ancflex.reduction._tensors_compiled` (kind 2).  Other nonlinear forces (the full
+    projection, element ECSW) keep the Python path."""
+    from ..reduction.ecsw import PointECSWForce
+    from ..reduction.vector import VectorReducedModel
+    if type(red) is not VectorReducedModel:
+        return f"{type(red).__name__} is not ancflex.reduction.vector.VectorReducedModel"
+    if type(red.nonlinear) is not PointECSWForce:
+        return (f"the vector reduced model's nonlinear force ({type(red.nonlinear).__name__}) "
+                "has no compiled form (use red.hyper_reduce(snapshots, level='point'))")
+    model = red.model
+    parts = _model_parts(model, groups=False)
+    if isinstance(parts, str):
+        return parts
+    n = red.ndof
+    bw = n - 1
+    if n * bw * bw > MAX_BAND_WORK:
+        return f"{n} reduced coordinates: too many for the dense compiled path"
+    Mb = _band_of(red.mass(), n, bw)
+    Kcb = _band_of(red.constant_stiffness(), n, bw)
+    f0 = red.project_vector(model._gravity_force)
+    Fvar = np.array([red.project_vector(ld.F) for ld in model.loads],
+                    dtype=float).reshape(len(model.loads), n)
+    Fpot = f0 + Fvar.sum(axis=0)
+    a, b = model.rayleigh
+    # K_c e - f_c0 written as K_c (e - e_ref) - (f_c0 - K_c e_ref): the elastic energy then
+    # comes from the same product (ray[2] = 1), no second matrix-vector product per force
+    e_ref = np.array(red.e_ref, dtype=float)
+    kshift = np.array(red._fc0, dtype=float) - red.constant_stiffness() @ e_ref
+    sysd = (Mb, Kcb, e_ref, kshift, f0, np.ascontiguousarray(Fvar), e_ref.copy(), Fpot,
+            np.array([float(a), float(b), 1.0, float(bw), 1.0]), Mb, Kcb)
+
+    def cons():
+        return _coordinate_constraints(model, red.reduced_dofs,
+                                       lambda: red.constraint_jacobian(0.0, red.e_ref))
+
+    return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=empty_cable_arrays(model.dim),
+                          ten=point_arrays(red.nonlinear),
+                          amplitudes=[ld.amplitude for ld in model.loads], constraints=cons,
+                          name=f"vector reduced model with {n} coordinates, "
+                               f"{red.nonlinear.n_sampled} ECSW points")
+
+
 def describe(system) -> CompiledSystem | str:
     """The compiled description of ``system``, or the reason why there is none."""
     fn = getattr(system, "compiled_description", None)
@@ -323,6 +373,16 @@ def _kron_matvec(sysd, which, x, y, alpha):
     bws = int(sysd[8][3])
     d = int(sysd[8][4])
     ns = Sb.shape[0]
+    if d == 1:                # a dense (vector) reduced matrix: contiguous, vectorised rows
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            row = Sb[s_, bws + t0 - s_:bws + min(ns, s_ + bws + 1) - s_]
+            xs = x[t0:t0 + row.size]
+            acc = 0.0
+            for t in range(row.size):       # zero-based: no negative-index wraparound test
+                acc += row[t] * xs[t]
+            y[s_] += alpha * acc
+        return
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
         t1 = min(ns, s_ + bws + 1)
@@ -341,6 +401,16 @@ def _kron_dot(sysd, which, x, z):
     d = int(sysd[8][4])
     ns = Sb.shape[0]
     tot = 0.0
+    if d == 1:
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            row = Sb[s_, bws + t0 - s_:bws + min(ns, s_ + bws + 1) - s_]
+            xs = x[t0:t0 + row.size]
+            acc = 0.0
+            for t in range(row.size):
+                acc += row[t] * xs[t]
+            tot += z[s_] * acc
+        return tot
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
         t1 = min(ns, s_ + bws + 1)
@@ -379,6 +449,30 @@ def _band_lu(L, bw):
     return pmin / pmax if pmax > 0.0 else 0.0
 
 
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _band_solve_fm(L, bw, b):
+    """:func:`_band_solve` with reassociated (vectorised) row sums: used for the dense
+    matrices of vector reduced models only (``dim = 1`` in the description), so the
+    round-off of every other system stays as it was."""
+    n = b.size
+    for i in range(n):
+        k0 = max(0, i - bw)
+        row = L[i, bw + k0 - i:bw]
+        bk = b[k0:i]
+        s = 0.0
+        for k in range(row.size):           # zero-based: no negative-index wraparound test
+            s += row[k] * bk[k]
+        b[i] -= s
+    for i in range(n - 1, -1, -1):
+        j1 = min(n, i + bw + 1)
+        row = L[i, bw + 1:bw + j1 - i]
+        bj = b[i + 1:j1]
+        s = 0.0
+        for j in range(row.size):
+            s += row[j] * bj[j]
+        b[i] = (b[i] - s) / L[i, bw]
+
+
 @njit(cache=True, no_cpython_wrapper=True)
 def _band_solve(L, bw, b):
     n = b.size
@@ -408,7 +502,7 @@ def _internal(q, sysd, cab, ten, bw, F, Ab, scale, want_k, dq):
         dq[i] = q[i] - qref[i]
     F[:] = 0.0
     _kron_matvec(sysd, 1, dq, F, 1.0)
-    if ray[2] != 0.0:              # e_ref = q_ref, k_shift = 0: reuse K_c d
+    if ray[2] != 0.0:              # e_ref = q_ref: reuse K_c d (before k_shift)
         Uc = 0.0
         for i in range(n):
             Uc += dq[i] * F[i]
@@ -617,7 +711,10 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
-        _band_solve(LU, bw, xf)
+        if sysd[8][4] == 1.0:
+            _band_solve_fm(LU, bw, xf)
+        else:
+            _band_solve(LU, bw, xf)
         for ii in range(free.size):
             dq[free[ii]] = xf[ii]
         for j in range(m):            # (A dq)_c: only the held rows
