@@ -60,6 +60,13 @@ def corner_error(model, body, t, Q_ref, Q_apx, Ts=TS) -> list[float]:
     return [e[str(T)] for T in Ts]
 
 
+def corner_series(model, body, t, Q_ref, Q_apx) -> list[float]:
+    """Max over the four corners of the distance / L at every stored time."""
+    idx = S.corner_dofs(model, body)
+    d = (Q_apx[:, idx] - Q_ref[:, idx]).reshape(-1, 4, 3)
+    return (np.linalg.norm(d, axis=2).max(axis=1) / L).tolist()
+
+
 def nodal_error(model, t, Q_ref, Q_apx, T=0.5) -> float:
     """Max over t <= T and all nodes of the position distance / L."""
     pos = np.flatnonzero(np.array([k == "r" for ks in model.node_kinds for k in ks]))
@@ -128,10 +135,14 @@ def stage1(out: Path, bases, regs=REGS, md=True) -> dict:
         Rl = Qtr - lt.expand(lt.project(Qtr))
         Rq = Qtr - man.expand(man.project(Qtr, method="linear"))
         row["train_remainder_explained"] = float(1 - np.linalg.norm(Rq) ** 2 / np.linalg.norm(Rl) ** 2)
+        row["series"] = dict(t=tt.tolist(), linear=corner_series(mt, bt, tt, Qt, ap["linear"]),
+                             quad_optimal=corner_series(mt, bt, tt, Qt, ap["quad_optimal"]),
+                             quad_encoder=corner_series(mt, bt, tt, Qt, ap["quad_encoder"]))
         if md:
             mdm = modal_derivative_manifold(lt)
-            Emd = mdm.project(Qt)
-            row["test_md"] = corner_error(mt, bt, tt, Qt, mdm.expand(Emd))
+            Qmd = mdm.expand(mdm.project(Qt))
+            row["test_md"] = corner_error(mt, bt, tt, Qt, Qmd)
+            row["series"]["modal_derivatives"] = corner_series(mt, bt, tt, Qt, Qmd)
         rows.append(row)
         print(f"{label:32s} {row['ndof']:4d} DOF: test linear {row['test_linear'][0]:.4f} / "
               f"{row['test_linear'][1]:.4f}; quadratic (reg {row['reg']:g}) {row['test_quad'][0]:.4f} / "
@@ -139,6 +150,98 @@ def stage1(out: Path, bases, regs=REGS, md=True) -> dict:
               + (f"modal derivatives {row['test_md'][0]:.4f} / {row['test_md'][1]:.4f}; " if md else "")
               + f"training remainder explained {row['train_remainder_explained']:.3f}", flush=True)
     return dict(rows=rows, wall=time.perf_counter() - t0)
+
+
+def figure(row: dict, path: Path) -> Path:
+    """Corner error of the best approximations vs time (one basis)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    se = row["series"]
+    t = np.asarray(se["t"])
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, style, lab in (("linear", "k-", "linear span"),
+                            ("quad_optimal", "C0-", "quadratic manifold, best approximation"),
+                            ("quad_encoder", "C0:", "quadratic manifold, linear encoder"),
+                            ("modal_derivatives", "C3--", "modal-derivative manifold")):
+        if key in se:
+            ax.semilogy(t, np.maximum(se[key], 1e-5), style, lw=1.5, label=lab)
+    ax.axhline(0.02, color="r", lw=0.8, label="2 % (goal)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max corner distance / 0.3 m")
+    ax.set_title(f"held-out 4x4 run on a {row['ndof']}-DOF basis ({row['label']}): best approximation",
+                 fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def manifold_run(cfg, man_for_model, T, h=None) -> dict:
+    """One Galerkin run on the manifold (simulate_manifold) of a configuration: corner
+    trajectories at every stored state (every 8 steps = 2 ms at h = 2.5e-4)."""
+    from ancflex.reduction.manifold import simulate_manifold
+    model, body = S.build(cfg)
+    man = man_for_model(model)
+    sol = simulate_manifold(man, (0.0, T), h or V.H, rho_inf=V.RHO, store_every=8)
+    idx = S.corner_dofs(model, body)
+    return dict(t=sol.t, P=sol.q[:, idx].reshape(-1, 4, 3), success=sol.success, wall=sol.wall,
+                cpu=sol.cpu, message=sol.message, iterations=float(np.mean(sol.iterations[1:]))
+                if len(sol.iterations) > 1 else 0.0)
+
+
+def stage2(out: Path, regs=(1e-5, 1e-4, 1e-3), T=0.5, modes=3, pod=27, T_timing=0.1) -> dict:
+    """Galerkin runs on the manifold: regularisation chosen on the validation run (the linear
+    model, W = 0, is a candidate too), judged on the test run; wall time side by side."""
+    from ancflex.integrate import simulate
+    n = 4
+    tr = {k: V.full_run(c, T, V.H_TRAIN, out) for k, c in V.train_configs(n).items()}
+    sets = load_snapshot_sets([r["path"] for r in tr.values()])
+    val = V.full_run(V.valid_config(n), T, V.H, out)
+    test = V.full_run(S.Config(n), T, V.H, out)
+
+    def factory(reg):
+        def make(model):
+            lin = linear_basis(model, sets, modes, pod)
+            if reg is None:
+                k = lin.interior_columns.size
+                return QuadraticManifold(lin, np.zeros((model.ndof, k * (k + 1) // 2)), label="linear")
+            return QuadraticFit(lin, sets).manifold(reg)
+        return make
+
+    rows = []
+    for reg in (None,) + tuple(regs):
+        rv = manifold_run(V.valid_config(n), factory(reg), T)
+        rt = manifold_run(S.Config(n), factory(reg), T)
+        row = dict(reg=reg, valid=V.errors(val, rv), test=V.errors(test, rt), wall=rt["wall"],
+                   cpu=rt["cpu"], iterations=rt["iterations"], ok=rv["success"] and rt["success"],
+                   message=rv["message"] or rt["message"])
+        rows.append(row)
+        print(f"  Galerkin on the manifold, reg {reg}: validation {row['valid']}, test {row['test']}, "
+              f"test wall {row['wall']:.1f} s ({row['iterations']:.2f} Newton it./step) {row['message']}",
+              flush=True)
+    okrows = [r for r in rows if r["ok"] and r["valid"][1] is not None]
+    best = min(okrows, key=lambda r: r["valid"][1])
+    # wall time side by side over 0-T_timing: full model, linear reduced model (repo simulate,
+    # projected full force), the same through simulate_manifold (W = 0), the chosen manifold
+    cfg = S.Config(n)
+    timing = {}
+    for rep in range(2):
+        model, body = S.build(cfg)
+        sol = simulate(model, (0.0, T_timing), V.H, rho_inf=V.RHO, progress=False)
+        timing.setdefault("full", []).append((sol.stats["wall_time"], None))
+        lin = linear_basis(model, sets, modes, pod)
+        c0 = time.process_time()
+        sol = simulate(lin, (0.0, T_timing), V.H, rho_inf=V.RHO, progress=False)
+        timing.setdefault("linear reduced (simulate, projected force)", []).append(
+            (sol.stats["wall_time"], time.process_time() - c0))
+        for key, reg in (("linear via simulate_manifold (W = 0)", None), ("manifold (chosen)", best["reg"])):
+            r = manifold_run(cfg, factory(reg), T_timing)
+            timing.setdefault(key, []).append((r["wall"], r["cpu"]))
+    timing = {k: dict(wall_best=min(w for w, _ in v), wall_all=[w for w, _ in v]) for k, v in timing.items()}
+    return dict(rows=rows, chosen=best["reg"], chosen_test=best["test"], timing=timing, T_timing=T_timing)
 
 
 BASES = [
@@ -157,7 +260,25 @@ def main(argv=None):
     ap.add_argument("--json", default="out/qman/stage1.json")
     ap.add_argument("--bases", default="", help="comma list of indices into BASES (default all)")
     ap.add_argument("--no-md", action="store_true", help="skip the modal-derivative manifold")
+    ap.add_argument("--stage", type=int, default=1, help="1: best approximations; 2: Galerkin runs")
     a = ap.parse_args(argv)
+    if a.stage == 2:
+        res = stage2(Path(a.out))
+        print("\nStage 2: Galerkin on the manifold (simulate_manifold), 3 modes + POD 27 (60 DOF), "
+              "all corners / 0.3 m over 0-0.25 / 0-0.5 s")
+        for r in res["rows"]:
+            lab = "linear (W = 0)" if r["reg"] is None else f"quadratic, reg {r['reg']:g}"
+            f = (lambda x: "failed" if x is None else f"{x:.4f}")
+            print(f"  {lab:24s} validation {f(r['valid'][1])}  test {f(r['test'][0])} / {f(r['test'][1])}"
+                  f"  wall {r['wall']:.1f} s  {r['iterations']:.2f} it./step {r['message']}")
+        print(f"chosen on validation: reg {res['chosen']}: test {res['chosen_test']}")
+        print(f"wall time over 0-{res['T_timing']} s (best of 2):")
+        for k, v in res["timing"].items():
+            print(f"  {k:45s} {v['wall_best']:.2f} s  (all: {', '.join(f'{w:.2f}' for w in v['wall_all'])})")
+        p = Path(a.json).with_name("stage2.json")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(res, indent=1, default=str))
+        return
     bases = BASES if not a.bases else [BASES[int(i)] for i in a.bases.split(",")]
     res = stage1(Path(a.out), bases, md=not a.no_md)
     print("\nStage 1: best approximation of the held-out test run (all corners / 0.3 m, "
@@ -173,6 +294,14 @@ def main(argv=None):
               f"{r['test_nodes_linear']:.3f} / {r['test_nodes_quad']:.3f}")
     p = Path(a.json)
     p.parent.mkdir(parents=True, exist_ok=True)
+    figure(res["rows"][0], p.parent / "manifold_best_approximation_4x4.png")
+    print("error vs t of the first basis (linear / quadratic best approx. / quadratic, linear encoder):")
+    se = res["rows"][0]["series"]
+    for tt in (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5):
+        j = int(np.argmin(np.abs(np.asarray(se["t"]) - tt)))
+        print(f"  t = {se['t'][j]:.3f}: {se['linear'][j]:.4f} / {se['quad_optimal'][j]:.4f} / "
+              f"{se['quad_encoder'][j]:.4f}" + (f" / MD {se['modal_derivatives'][j]:.4f}"
+                                                 if "modal_derivatives" in se else ""))
     p.write_text(json.dumps(res, indent=1, default=str))
     print(f"total {res['wall']:.0f} s; {p}")
 

@@ -178,3 +178,39 @@ def test_bad_input(linear):
     with pytest.raises(InputError, match="method"):
         QuadraticManifold(linear, np.zeros((linear.model.ndof, n))).project(
             linear.model.reference_coordinates(), method="best")
+
+
+# ------------------------------------------------------------------------------ online (stage 2)
+def test_zero_W_run_equals_the_linear_reduced_run(linear):
+    """With W = 0 the manifold step is the linear Galerkin model's generalized-alpha step."""
+    from ancflex.integrate import simulate
+    from ancflex.reduction.manifold import simulate_manifold
+    man = QuadraticManifold(linear, np.zeros((linear.model.ndof, 21)))
+    s = simulate_manifold(man, (0.0, 0.03), 1e-3, rho_inf=0.9, rtol=1e-12)
+    r = simulate(linear, (0.0, 0.03), 1e-3, rho_inf=0.9, start="consistent", progress=False)
+    assert s.success and s.e.shape == r.q.shape
+    assert np.abs(s.e - r.q).max() < 1e-8 * np.abs(r.q).max()
+
+
+@pytest.fixture(scope="module")
+def fitted(linear):
+    from ancflex.integrate import simulate
+    Q = simulate(linear.model, (0.0, 0.1), 1e-3, rho_inf=0.9, progress=False).q
+    return fit_quadratic_manifold(linear, [Q], regularization=1e-6)
+
+
+def test_manifold_run_conserves_energy_to_second_order(fitted):
+    """Undamped, rho_inf = 1: the energy error is the step's truncation error, O(h^2)."""
+    from ancflex.reduction.manifold import simulate_manifold
+    assert np.linalg.norm(fitted.W) > 0
+    drift = []
+    for h in (1e-3, 5e-4):
+        s = simulate_manifold(fitted, (0.0, 0.06), h, rho_inf=1.0)
+        assert s.success, s.message
+        kin = max(fitted.model.energies(q, v)["kinetic"] for q, v in zip(s.q, s.v))
+        drift.append(np.abs(s.energy - s.energy[0]).max() / kin)
+    assert drift[0] < 1e-4
+    assert drift[0] / drift[1] > 3.0                          # second order: ~4 per halving
+    # the quadratic term is active: the run leaves the linear span
+    e = s.e[-1]
+    assert np.linalg.norm(fitted.expand(e) - fitted.linear.expand(e)) > 1e-6

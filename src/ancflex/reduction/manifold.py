@@ -54,6 +54,8 @@ This module measures what such a manifold can hold (``docs/falling_plate_study.m
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -127,7 +129,22 @@ class QuadraticManifold:
         self.W = np.ascontiguousarray(W)
         self.label = str(label)
         self.M = linear._M_full
-        self._Ti = np.ascontiguousarray(self.T[:, self.elastic])
+        self._H = None
+
+    @property
+    def H(self) -> np.ndarray:
+        """``W`` as a symmetric tensor (full ndof, n_xi, n_xi) with ``q_quad = 1/2 H : xi xi``
+        (off-diagonal ``H_ab = H_ba = W_(a,b)``, diagonal ``H_aa = 2 W_(a,a)``), so that
+        ``dq_quad/dxi = H xi`` costs ``ndof n_xi^2`` (built on first use)."""
+        if self._H is None:
+            n = self.n_elastic
+            a, b = quadratic_pairs(n)
+            H = np.zeros((self.model.ndof, n, n))
+            H[:, a, b] = self.W
+            H[:, b, a] = self.W
+            H[:, np.arange(n), np.arange(n)] *= 2.0
+            self._H = H
+        return self._H
 
     # -- maps ----------------------------------------------------------------------------------
     def expand(self, e: np.ndarray) -> np.ndarray:
@@ -143,7 +160,8 @@ class QuadraticManifold:
         if e.shape != (self.ndof,):
             raise DimensionError(f"tangent: one reduced state of {self.ndof} entries, got {e.shape}")
         P = self.T.copy()
-        P[:, self.elastic] += self.W @ quadratic_features_jacobian(e[self.elastic])
+        if self.n_elastic:
+            P[:, self.elastic] += self.H @ e[self.elastic]
         return P
 
     def project(self, q: np.ndarray, *, method: str = "optimal", tol: float = 1e-10,
@@ -285,3 +303,184 @@ def modal_derivative_manifold(linear: VectorReducedModel, *, step: float = 1e-2)
         for A in range(B + 1):
             W[I, col[(A, B)]] = 0.5 * theta[:, A] if A == B else theta[:, A]
     return QuadraticManifold(linear, W, label="modal derivatives")
+
+
+# ------------------------------------------------------------------------------ online: dynamics
+class ManifoldSolution:
+    """Result of :func:`simulate_manifold`: times ``t`` (k,), reduced states ``e`` (k, n), full
+    velocities ``v`` (k, ndof), total energy ``energy`` (k,), Newton iterations per step
+    ``iterations``, ``wall`` / ``cpu`` time [s], ``success`` and ``message``."""
+
+    def __init__(self, manifold: QuadraticManifold):
+        self.manifold = manifold
+        self.t: list[float] | np.ndarray = []
+        self.e: list[np.ndarray] | np.ndarray = []
+        self.v: list[np.ndarray] | np.ndarray = []
+        self.energy: list[float] | np.ndarray = []
+        self.iterations: list[int] | np.ndarray = []
+        self.success = True
+        self.message = ""
+        self.wall = 0.0
+        self.cpu = 0.0
+
+    def _finish(self):
+        for k in ("t", "e", "v", "energy", "iterations"):
+            setattr(self, k, np.asarray(getattr(self, k)))
+
+    @property
+    def q(self) -> np.ndarray:
+        """Full coordinates ``q(e)`` of the stored states."""
+        return self.manifold.expand(self.e)
+
+
+def _fixed_columns(man: QuadraticManifold) -> np.ndarray:
+    """Reduced columns held fixed by the model's constraints (fixed boundary coordinates only)."""
+    from ..constraints.base import CoordinateConstraint
+    lin = man.linear
+    cols = []
+    for c in man.model.active_constraints():
+        if not isinstance(c, CoordinateConstraint) or c.motion is not None:
+            raise InputError(f"simulate_manifold: constraint '{c.name}' ({type(c).__name__}) is not "
+                             "supported; only fixed coordinates (model.fix) on boundary nodes are")
+        r = lin._full_to_reduced[c.dofs()]
+        if np.any(r < 0):
+            raise InputError(f"simulate_manifold: constraint '{c.name}' fixes coordinates that are not "
+                             "boundary coordinates of the basis; add its nodes to the boundary")
+        cols.append(r)
+    return np.unique(np.concatenate(cols)) if cols else np.zeros(0, dtype=int)
+
+
+def simulate_manifold(manifold: QuadraticManifold, t_span: tuple[float, float], h: float, *,
+                      rho_inf: float = 0.9, rtol: float = 1e-9, max_iter: int = 25,
+                      store_every: int = 1) -> ManifoldSolution:
+    """Galerkin reduced dynamics on the quadratic manifold, time-discrete form.
+
+    The full model's generalized-alpha step (Arnold-Bruels form, the recurrences of
+    :mod:`ancflex.integrate.generalized_alpha` with the Chung-Hulbert parameters of
+    ``rho_inf``) is kept in full coordinates ``(q, v, a, dv)``, with the new position
+    constrained to the manifold, ``q_{n+1} = q(e_{n+1})``, and the full residual
+    ``r = M dv_{n+1} + D v_{n+1} + f_int(q_{n+1}) - f_ext`` made orthogonal to the manifold's
+    tangent there: ``P(e_{n+1})^T r = 0`` (the free columns of ``P``; boundary coordinates that
+    the model fixes are held). Newton on ``e_{n+1}`` with the exact Jacobian
+    ``P^T (beta' M + gamma/(beta h) D + K) P + sum_i r_i d^2 q_i / de^2``.
+
+    As ``h -> 0`` the discrete accelerations tend to ``d^2 q(e(t))/dt^2 = P e'' + P' e'``
+    (the convective term comes out of the full-coordinate recurrences), so the limit is the
+    Galerkin (d'Alembert) equations of the manifold, ``P^T M P e'' + P^T M P' e' + P^T f_int =
+    P^T f_ext``: the Euler-Lagrange equations of the constrained Lagrangian, with
+    configuration-dependent mass ``P^T M P``, energy-conserving without damping. The discrete
+    scheme conserves energy only to its truncation error (second order in ``h``;
+    ``rho_inf = 1`` for no numerical dissipation; tested). Start: consistent accelerations on the
+    manifold (``a_0 = dv_0``, ``start='consistent'`` of the full integrator).
+
+    Every step evaluates the full internal force and tangent (no hyper-reduction): this is a
+    measurement tool for the manifold's accuracy, not a fast solver. Only fixed coordinates
+    (``model.fix``) on boundary nodes are supported as constraints; Rayleigh damping and
+    gravity / dead loads (their Jacobians when they have one) are.
+    """
+    from ..integrate.generalized_alpha import chung_hulbert_parameters
+    man = manifold
+    model = man.model
+    t0, t1 = map(float, t_span)
+    h = float(h)
+    if not (h > 0 and t1 > t0):
+        raise InputError(f"simulate_manifold: need h > 0 and t_span[1] > t_span[0], got h={h}, t_span={t_span}")
+    am, af, beta, gamma = chung_hulbert_parameters(rho_inf)
+    bprime = (1 - am) / ((1 - af) * beta * h * h)
+    dense = model.ndof <= 2000                 # dense tangents and products for small models
+    M = model.mass().toarray() if dense else model.mass()
+    D = model.damping_matrix()
+    if D is not None and dense:
+        D = D.toarray()
+    fixed = _fixed_columns(man)
+    free = np.setdiff1d(np.arange(man.ndof), fixed)
+    el = man.elastic
+    el_in_free = np.searchsorted(free, el)
+    ne = man.n_elastic
+    H2 = man.H.reshape(model.ndof, ne * ne) if ne else None
+    sol = ManifoldSolution(man)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+
+    q0, v0 = model.initial_state()
+    e = man.project(q0)
+    P = man.tangent(e)
+    MP = np.asarray(M @ P)
+    A = P.T @ MP
+    de = np.zeros(man.ndof)
+    de[free] = np.linalg.solve(A[np.ix_(free, free)], MP[:, free].T @ v0)
+    q = man.expand(e)
+
+    def forces(t, q, v):
+        f_int, K = model.internal_force_and_tangent(q, dense=dense)
+        f = model.external_force(t, q, v) - f_int
+        Kq, Kv = model.external_jacobians(t, q, v)
+        if Kq is not None:
+            K = K - (Kq.toarray() if dense and sp.issparse(Kq) else Kq)
+        Dt = D if Kv is None else (-Kv if D is None else D - Kv)
+        if D is not None:
+            f = f - D @ v
+        return f, K, Dt
+
+    def convective(e, de):
+        xd = de[el]
+        return H2 @ np.outer(xd, xd).ravel() if ne else 0.0
+
+    f, _, _ = forces(t0, q, v0)
+    c0 = convective(e, de)
+    dde = np.zeros(man.ndof)
+    dde[free] = np.linalg.solve(A[np.ix_(free, free)], P[:, free].T @ (f - M @ c0))
+    dv = P @ dde + c0
+    v, a = v0.copy(), dv.copy()
+
+    def store(t, e, v, q, it):
+        sol.t.append(t)
+        sol.e.append(e.copy())
+        sol.v.append(v.copy())
+        sol.energy.append(model.energy(q, v))
+        sol.iterations.append(it)
+
+    store(t0, e, v, q, 0)
+    nsteps = int(round((t1 - t0) / h))
+    e_prev = e.copy()
+    for n in range(nsteps):
+        t = t0 + (n + 1) * h
+        e_new = e + (e - e_prev) if n else e.copy()          # linear extrapolation predictor
+        ok = False
+        for it in range(1, max_iter + 1):
+            qn = man.expand(e_new)
+            a1 = (qn - q - h * v - h * h * (0.5 - beta) * a) / (beta * h * h)
+            v1 = v + h * (1 - gamma) * a + h * gamma * a1
+            dv1 = ((1 - am) * a1 + am * a - af * dv) / (1 - af)
+            f, K, Dt = forces(t, qn, v1)
+            r = M @ dv1 - f
+            Pn = man.tangent(e_new)[:, free]
+            g = Pn.T @ r
+            S = bprime * M + K
+            if Dt is not None:
+                S = S + (gamma / (beta * h)) * (Dt.toarray() if dense and sp.issparse(Dt) else Dt)
+            J = Pn.T @ np.asarray(S @ Pn)
+            if man.n_elastic:
+                J[np.ix_(el_in_free, el_in_free)] += (r @ H2).reshape(ne, ne)
+            step = np.linalg.solve(J, -g)
+            if not np.all(np.isfinite(step)):
+                break
+            e_new[free] += step
+            if np.max(np.abs(step)) <= rtol * (1.0 + np.max(np.abs(e_new))):
+                ok = True
+                break
+        if not ok:
+            sol.success = False
+            sol.message = (f"Newton did not converge at t = {t:.6g} s (step {n + 1}) within "
+                           f"{max_iter} iterations")
+            break
+        qn = man.expand(e_new)
+        a1 = (qn - q - h * v - h * h * (0.5 - beta) * a) / (beta * h * h)
+        v1 = v + h * (1 - gamma) * a + h * gamma * a1
+        dv = ((1 - am) * a1 + am * a - af * dv) / (1 - af)
+        e_prev, e, q, v, a = e, e_new, qn, v1, a1
+        if (n + 1) % int(store_every) == 0 or n + 1 == nsteps:
+            store(t, e, v, q, it)
+    sol.wall = time.perf_counter() - wall0
+    sol.cpu = time.process_time() - cpu0
+    sol._finish()
+    return sol
