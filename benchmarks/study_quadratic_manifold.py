@@ -215,7 +215,9 @@ def stage2(out: Path, regs=(1e-5, 1e-4, 1e-3), T=0.5, modes=3, pod=27, T_timing=
     for reg in (None,) + tuple(regs):
         rv = manifold_run(V.valid_config(n), factory(reg), T)
         rt = manifold_run(S.Config(n), factory(reg), T)
+        td, dd = S.distance(test, rt)
         row = dict(reg=reg, valid=V.errors(val, rv), test=V.errors(test, rt), wall=rt["wall"],
+                   series=dict(t=td[::8].tolist(), corners=dd.max(axis=1)[::8].tolist()),
                    cpu=rt["cpu"], iterations=rt["iterations"], ok=rv["success"] and rt["success"],
                    message=rv["message"] or rt["message"])
         rows.append(row)
@@ -228,10 +230,11 @@ def stage2(out: Path, regs=(1e-5, 1e-4, 1e-3), T=0.5, modes=3, pod=27, T_timing=
     # projected full force), the same through simulate_manifold (W = 0), the chosen manifold
     cfg = S.Config(n)
     timing = {}
-    for rep in range(2):
+    for rep in range(3):
         model, body = S.build(cfg)
+        c0 = time.process_time()
         sol = simulate(model, (0.0, T_timing), V.H, rho_inf=V.RHO, progress=False)
-        timing.setdefault("full", []).append((sol.stats["wall_time"], None))
+        timing.setdefault("full", []).append((sol.stats["wall_time"], time.process_time() - c0))
         lin = linear_basis(model, sets, modes, pod)
         c0 = time.process_time()
         sol = simulate(lin, (0.0, T_timing), V.H, rho_inf=V.RHO, progress=False)
@@ -240,8 +243,35 @@ def stage2(out: Path, regs=(1e-5, 1e-4, 1e-3), T=0.5, modes=3, pod=27, T_timing=
         for key, reg in (("linear via simulate_manifold (W = 0)", None), ("manifold (chosen)", best["reg"])):
             r = manifold_run(cfg, factory(reg), T_timing)
             timing.setdefault(key, []).append((r["wall"], r["cpu"]))
-    timing = {k: dict(wall_best=min(w for w, _ in v), wall_all=[w for w, _ in v]) for k, v in timing.items()}
-    return dict(rows=rows, chosen=best["reg"], chosen_test=best["test"], timing=timing, T_timing=T_timing)
+    timing = {k: dict(wall_best=min(w for w, _ in v), wall_all=[w for w, _ in v],
+                      cpu_all=[c for _, c in v]) for k, v in timing.items()}
+    return dict(rows=rows, chosen=best["reg"], chosen_test=best["test"], timing=timing, T_timing=T_timing,
+                basis=f"{modes} modes + POD {pod}", ndof=24 + 3 * modes + pod)
+
+
+def figure2(res: dict, path: Path) -> Path:
+    """Corner error of the Galerkin runs vs time (test run)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for i, r in enumerate(res["rows"]):
+        lab = "linear Galerkin (W = 0)" if r["reg"] is None else f"manifold Galerkin, reg {r['reg']:g}"
+        if r["reg"] == res["chosen"]:
+            lab += " (chosen on validation)"
+        ax.semilogy(r["series"]["t"], np.maximum(r["series"]["corners"], 1e-5),
+                    "k-" if r["reg"] is None else f"C{i - 1}-", lw=2 if r["reg"] in (None, res["chosen"]) else 1,
+                    label=lab)
+    ax.axhline(0.02, color="r", lw=0.8, label="2 % (goal)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max corner distance / 0.3 m")
+    ax.set_title(f"held-out 4x4 run, Galerkin reduced runs on {res['ndof']} DOF ({res['basis']})", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 BASES = [
@@ -261,10 +291,12 @@ def main(argv=None):
     ap.add_argument("--bases", default="", help="comma list of indices into BASES (default all)")
     ap.add_argument("--no-md", action="store_true", help="skip the modal-derivative manifold")
     ap.add_argument("--stage", type=int, default=1, help="1: best approximations; 2: Galerkin runs")
+    ap.add_argument("--modes", type=int, default=3, help="stage 2: Kronecker modes of the basis")
+    ap.add_argument("--pod", type=int, default=27, help="stage 2: vector POD vectors of the basis")
     a = ap.parse_args(argv)
     if a.stage == 2:
-        res = stage2(Path(a.out))
-        print("\nStage 2: Galerkin on the manifold (simulate_manifold), 3 modes + POD 27 (60 DOF), "
+        res = stage2(Path(a.out), modes=a.modes, pod=a.pod)
+        print(f"\nStage 2: Galerkin on the manifold (simulate_manifold), {res['basis']} ({res['ndof']} DOF), "
               "all corners / 0.3 m over 0-0.25 / 0-0.5 s")
         for r in res["rows"]:
             lab = "linear (W = 0)" if r["reg"] is None else f"quadratic, reg {r['reg']:g}"
@@ -272,11 +304,15 @@ def main(argv=None):
             print(f"  {lab:24s} validation {f(r['valid'][1])}  test {f(r['test'][0])} / {f(r['test'][1])}"
                   f"  wall {r['wall']:.1f} s  {r['iterations']:.2f} it./step {r['message']}")
         print(f"chosen on validation: reg {res['chosen']}: test {res['chosen_test']}")
-        print(f"wall time over 0-{res['T_timing']} s (best of 2):")
+        tag = f"{a.modes}m{a.pod}"
+        print(f"wall time over 0-{res['T_timing']} s (best of 3):")
         for k, v in res["timing"].items():
-            print(f"  {k:45s} {v['wall_best']:.2f} s  (all: {', '.join(f'{w:.2f}' for w in v['wall_all'])})")
-        p = Path(a.json).with_name("stage2.json")
+            cpu = ", ".join("-" if c is None else f"{c:.2f}" for c in v["cpu_all"])
+            print(f"  {k:45s} {v['wall_best']:.2f} s  (all: {', '.join(f'{w:.2f}' for w in v['wall_all'])}; "
+                  f"CPU {cpu})")
+        p = Path(a.json).with_name(f"stage2_{tag}.json")
         p.parent.mkdir(parents=True, exist_ok=True)
+        figure2(res, p.with_name(f"manifold_galerkin_4x4_{tag}.png"))
         p.write_text(json.dumps(res, indent=1, default=str))
         return
     bases = BASES if not a.bases else [BASES[int(i)] for i in a.bases.split(",")]
