@@ -214,3 +214,21 @@ def test_manifold_run_conserves_energy_to_second_order(fitted):
     # the quadratic term is active: the run leaves the linear span
     e = s.e[-1]
     assert np.linalg.norm(fitted.expand(e) - fitted.linear.expand(e)) > 1e-6
+
+
+def test_simulate_manifold_rejects_unsupported_constraints():
+    """A fixed coordinate off the boundary cannot be held by the reduced coordinates."""
+    from ancflex.reduction.manifold import simulate_manifold
+    mesh = ancflex.rectangular_plate(0.3, 0.3, 2, 2)
+    m = ancflex.Model()
+    b = m.add_mesh(mesh, name="plate", thickness=0.01, material=ancflex.Material(E=1e5, rho=7810.0, nu=0.3))
+    m.fix(b.node_set("corner_10"))
+    m.finalize()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        lin = reduce_vector(m, boundary=SEED, modes=1)
+    man = QuadraticManifold(lin, np.zeros((m.ndof, 6)))
+    with pytest.raises(InputError, match="not boundary coordinates"):
+        simulate_manifold(man, (0.0, 0.01), 1e-3)
+    with pytest.raises(InputError, match="h > 0"):
+        simulate_manifold(man, (0.0, 0.01), 0.0)
