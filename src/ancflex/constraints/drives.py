@@ -213,6 +213,13 @@ class ClampDrive:
 
     def _motion(self, t):
         x, v, a = self.carriage.state(t)
+        if self.wrist is None:        # the common case, without temporary arrays
+            gx, gy = float(self._g[0]), float(self._g[1])
+            if self.axis == 0:
+                return (np.array([x, self._held, gx, gy]), np.array([v, 0.0, 0.0, 0.0]),
+                        np.array([a, 0.0, 0.0, 0.0]))
+            return (np.array([self._held, x, gx, gy]), np.array([0.0, v, 0.0, 0.0]),
+                    np.array([0.0, a, 0.0, 0.0]))
         g, gd, gdd = self._g, np.zeros(2), np.zeros(2)
         if self.wrist is not None:
             t0, T, p0, p1, mag = self.wrist

@@ -59,6 +59,7 @@ from ..reduction._tensors_compiled import (
     tensor_energy,
     tensor_force_tangent,
 )
+from ._extra_compiled import empty_extra_arrays, extra_arrays, extra_force, extra_tangent
 
 log = logging.getLogger(__name__)
 
@@ -177,9 +178,10 @@ def _coordinate_constraints(model, dof_map=None, jac=None):
     return CompiledConstraints(cd, targets, constant)
 
 
-def _model_parts(model, groups: bool = True):
+def _model_parts(model, groups: bool = True, extras: bool = False):
     """Checks shared by full and reduced models: cable groups (when ``groups``; a reduced
-    model's tensors cover its groups), dead loads, no extra forces."""
+    model's tensors cover its groups), dead loads, no extra forces (with ``extras``: only
+    those of :mod:`ancflex.integrate._extra_compiled`)."""
     from ..elements.cable import Cable
     from ..elements.rigid import RigidBody
     from ..loads import Load
@@ -195,8 +197,13 @@ def _model_parts(model, groups: bool = True):
     for ld in model.loads:
         if type(ld) is not Load:
             return f"load '{ld.name}' ({type(ld).__name__}) is not a dead load"
-    if model.extra_forces:
+    if model.extra_forces and not extras:
         return f"extra force {type(model.extra_forces[0]).__name__} has no compiled form"
+    if model.extra_forces:
+        from ._extra_compiled import extra_reason
+        why = extra_reason(model)
+        if why is not None:
+            return why
     return cables
 
 
@@ -205,9 +212,12 @@ def _describe_model(model) -> CompiledSystem | str:
     if type(model) is not Model:
         return f"{type(model).__name__} is not ancflex.model.Model"
     model.finalize()
-    parts = _model_parts(model)
+    parts = _model_parts(model, extras=True)
     if isinstance(parts, str):
         return parts
+    ext = extra_arrays(model)
+    if isinstance(ext, str):
+        return ext
     cab = cable_arrays(parts, model)
     if cab is None:
         return "cable groups with different quadratures"
@@ -228,7 +238,7 @@ def _describe_model(model) -> CompiledSystem | str:
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.array(model.q_ref, dtype=float),
             np.zeros(n), f0, np.ascontiguousarray(Fvar), np.array(model.q_ref, dtype=float),
             Fpot, np.array([float(a), float(b), 1.0, float(bws), float(model.dim)]),
-            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws))
+            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws), ext)
     return CompiledSystem(n=n, bw=bw, sysd=sysd, cab=cab, ten=empty_tensor_arrays(model.dim),
                           amplitudes=[ld.amplitude for ld in model.loads],
                           constraints=lambda: _coordinate_constraints(model),
@@ -328,14 +338,22 @@ def describe(system) -> CompiledSystem | str:
     """The compiled description of ``system``, or the reason why there is none."""
     fn = getattr(system, "compiled_description", None)
     if fn is not None:
-        return fn()
+        return _with_extras(fn())
     from ..model import Model
     from ..reduction.craig_bampton import ReducedModel
     if isinstance(system, ReducedModel):
-        return _describe_reduced(system)
+        return _with_extras(_describe_reduced(system))
     if isinstance(system, Model):
         return _describe_model(system)
     return f"{type(system).__name__} offers no compiled description"
+
+
+def _with_extras(desc):
+    """``sysd[11]``: the extra forces (:mod:`ancflex.integrate._extra_compiled`); none when a
+    description does not give them."""
+    if isinstance(desc, CompiledSystem) and len(desc.sysd) == 11:
+        desc.sysd = desc.sysd + (empty_extra_arrays(),)
+    return desc
 
 
 # =============================================================================== band algebra
@@ -542,6 +560,7 @@ def _force(t, q, v, amp, sysd, cab, ten, bw, f, work, dummy, scratch):
         _kron_matvec(sysd, 0, v, f, -ray[0])
     if ray[1] != 0.0:
         _kron_matvec(sysd, 1, v, f, -ray[1])
+    extra_force(q, v, sysd[11], f)          # drag, floor contact (_extra_compiled)
     return U
 
 
@@ -571,6 +590,7 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work, sc
         for k in range(w):
             A[i, k] = cm * Mb[i, k] + ck * Kcb[i, k]
     _internal(q, sysd, cab, ten, bw, work, A, s, True, scratch)
+    extra_tangent(q, v, sysd[11], A, bw, s, s * gv)     # drag, floor contact
     dmax = 0.0
     for i in range(n):
         diagA[i] = abs(A[i, bw])
@@ -818,6 +838,52 @@ def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab
     return K, OK
 
 
+@njit(cache=True)
+def consistent(t, q, v, amp, sysd, cab, ten, bw, cd, free, ac, LU, ws, out_a, out_lam):
+    """Consistent accelerations and multipliers at ``(t, q, v)`` for coordinate constraints
+    (``Integrator.consistent_accelerations``): ``a_c = ac`` (``= -zeta``), ``M_ff a_f = f_f -
+    M_fc a_c``, ``lam = f_c - (M a)_c``; ``LU`` a work array (nf, 2 bw + 1).  Returns the
+    pivot ratio of ``M_ff`` (0: singular).  (Added by the robot's compiled path.)"""
+    n = q.size
+    m = cd.size
+    f, work, r = ws[5], ws[6], ws[7]
+    _force(t, q, v, amp, sysd, cab, ten, bw, f, work, LU, ws[14])
+    for i in range(n):
+        out_a[i] = 0.0
+        r[i] = 0.0
+    for j in range(m):
+        out_a[cd[j]] = ac[j]
+    _kron_matvec(sysd, 0, out_a, r, 1.0)
+    Mb = sysd[0]
+    nf = free.size
+    w = 2 * bw + 1
+    xf = ws[13, :nf]
+    for ii in range(nf):
+        i = free[ii]
+        xf[ii] = f[i] - r[i]
+        for k in range(w):
+            LU[ii, k] = 0.0
+        for jj in range(max(0, ii - bw), min(nf, ii + bw + 1)):
+            j = free[jj]
+            if abs(j - i) <= bw:
+                LU[ii, bw + jj - ii] = Mb[i, bw + j - i]
+    ratio = _band_lu(LU, bw)
+    if ratio == 0.0 or ratio <= 1e-14:
+        return ratio
+    if sysd[8][4] == 1.0:
+        _band_solve_fm(LU, bw, xf)
+    else:
+        _band_solve(LU, bw, xf)
+    for ii in range(nf):
+        out_a[free[ii]] = xf[ii]
+    for i in range(n):
+        r[i] = 0.0
+    _kron_matvec(sysd, 0, out_a, r, 1.0)
+    for j in range(m):
+        out_lam[j] = f[cd[j]] - r[cd[j]]
+    return ratio
+
+
 # =============================================================================== runtime state
 class CompiledRuntime:
     """Per-integrator state of the compiled path: the description, the active-set part,
@@ -891,8 +957,10 @@ def _flush_stale_caches() -> None:
 
     from ..elements import _cable_compiled
     from ..reduction import _tensors_compiled
+    from . import _extra_compiled
     try:
-        files = [__file__, _cable_compiled.__file__, _tensors_compiled.__file__]
+        files = [__file__, _cable_compiled.__file__, _tensors_compiled.__file__,
+                 _extra_compiled.__file__]
         key = hashlib.sha1(repr([(f, os.stat(f).st_mtime_ns, os.stat(f).st_size)
                                  for f in files]).encode()).hexdigest()
         path = os.path.join(run_chunk._cache._cache_path, "ancflex-kernels.stamp")

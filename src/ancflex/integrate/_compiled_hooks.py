@@ -65,10 +65,25 @@ def setup(integ, required: bool) -> None:
         log.debug("generalized-alpha: compiled path (%s, band width %d)", desc.name, desc.bw)
 
 
+def _active_key(system):
+    """Identity of the active constraint set (and of their motions): the compiled constraint
+    part is rebuilt only when it changes (a sample event of a controller changes nothing)."""
+    act = getattr(system, "active_constraints", None)
+    if act is None:
+        return None
+    return tuple((id(c), id(getattr(c, "motion", None))) for c in act())
+
+
 def restart(integ) -> None:
     crt = integ._crt
     was = crt.active
+    key = _active_key(integ.system)
+    if was and key is not None and key == getattr(crt, "_active_key", None):
+        crt.fac[0] = 0.0            # as refresh_constraints: refactorise after the restart
+        integ._pending_failure = None
+        return
     crt.refresh_constraints()
+    crt._active_key = key
     integ._pending_failure = None
     if was != crt.active:
         if crt.active:
@@ -270,3 +285,47 @@ def advance(integ, max_steps: int) -> Chunk | None:
     return Chunk(t=ts[:done], q=Q[:done], v=V[:done], a=AA[:done], lam=LAM[:done],
                  constraint_residual=RES[:done, 0], velocity_constraint_residual=RES[:done, 1],
                  n_newton=NIT[:done], energy=E[:done] if want_energy else None, h=h)
+
+
+def consistent_accelerations(integ, t: float, q: np.ndarray, v: np.ndarray):
+    """``Integrator.consistent_accelerations`` in compiled code for the active coordinate
+    constraints: ``zeta`` by the same central difference as the Python code (so a prescribed
+    motion gives the same value), then ``a_c = -zeta``, ``M_ff a_f = f_f - M_fc a_c``,
+    ``lam = f_c - (M a)_c`` -- the solution of ``[M C_q^T; C_q 0] [a; lam] = [f; -zeta]``
+    for selection rows."""
+    from . import _compiled as C
+    crt = integ._crt
+    d = crt.desc
+    cd = crt.cons.cd
+    m = cd.size
+    q = _c(q)
+    v = _c(v)
+    if m:
+        vmax = float(np.max(np.abs(v))) if v.size else 0.0
+        e = np.finfo(float).eps ** (1.0 / 3.0) * min(
+            1.0, (1.0 + float(np.max(np.abs(q)))) / vmax if vmax > 0 else 1.0)
+        vc = v[cd]
+        zeta = ((vc + -crt.targets(t + e)[1]) - (vc + -crt.targets(t - e)[1])) / (2.0 * e)
+        ac = np.ascontiguousarray(-zeta)
+    else:
+        ac = np.zeros(0)
+    a = np.empty(d.n)
+    lam = np.empty(m)
+    LU = np.empty((crt.free.size, 2 * d.bw + 1))
+    ratio = C.consistent(float(t), q, v, crt.amplitudes(t), d.sysd, d.cab, d.ten, d.bw, cd,
+                         crt.free, ac, LU, crt.ws, a, lam)
+    integ.n_force += 1
+    if not ratio > 1e-14:
+        raise SingularSystemError(
+            f"singular acceleration system [M C_q^T; C_q 0] at t={t:.9g} (mass matrix on the "
+            f"{crt.free.size} free coordinates: pivot ratio {ratio:.1e})")
+    return a, lam
+
+
+def start_residuals(integ, t: float, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+    """``max |C(q, t)|`` and ``max |C_q v + C_t|`` of the active coordinate constraints
+    (``q_c - x(t)``, ``v_c + (-x'(t))``: the same floating-point operations as the Python
+    code)."""
+    cd = integ._crt.cons.cd
+    x, xd = integ._crt.targets(t)
+    return (float(np.max(np.abs(q[cd] - x))), float(np.max(np.abs(v[cd] + -xd))))

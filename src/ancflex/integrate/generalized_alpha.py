@@ -198,12 +198,24 @@ class GeneralizedAlpha(Integrator):
                                                    v + tau * a)
         st = State(t=t, q=q.copy(), v=v.copy(), a=a, lam=lam, extra={"acc": acc})
         m = self.system.n_constraints()
-        if m:
+        if m and self._crt is not None and self._crt.active:
+            from . import _compiled_hooks  # the same values from the coordinate targets
+            st.constraint_residual, st.velocity_constraint_residual = (
+                _compiled_hooks.start_residuals(self, t, q, v))
+        elif m:
             st.constraint_residual = float(np.max(np.abs(self.system.constraints(t, q))))
             cv = (np.asarray(self.system.constraint_jacobian(t, q) @ v).reshape(-1)
                   + np.asarray(self.system.constraint_time_derivative(t, q), dtype=float))
             st.velocity_constraint_residual = float(np.max(np.abs(cv)))
         return st
+
+    def consistent_accelerations(self, t, q, v):
+        """As :meth:`Integrator.consistent_accelerations`, in compiled code when the compiled
+        path is active (:func:`ancflex.integrate._compiled_hooks.consistent_accelerations`)."""
+        if self._crt is not None and self._crt.active:
+            from . import _compiled_hooks
+            return _compiled_hooks.consistent_accelerations(self, t, q, v)
+        return super().consistent_accelerations(t, q, v)
 
     def _init_state(self, t0, q0, v0) -> State:
         return self._start_state(t0, q0, v0)

@@ -770,6 +770,15 @@ class _Power:
         self.model = model
         self.rows = []   # (t, P_constraint, P_damping, P_drag, tag) tag 'post' or 'pre'
         self.integ = None
+        D = model.damping_matrix()           # constant (Rayleigh): dense, once
+        self._D = None if D is None else np.asarray(D.toarray() if hasattr(D, "toarray") else D)
+        self._cqt = (None, None)             # (C_q, C_q^T) of the active set
+        self._extra = None                   # the extra forces in compiled code, if possible
+        try:
+            from ..integrate._extra_compiled import CompiledExtraForces
+            self._extra = CompiledExtraForces(model)
+        except (ImportError, ValueError):
+            pass
 
     def forces(self, t, q, v, lam):
         """Generalized forces on the strip: constraints ``-C_q^T lam``, structural damping
@@ -777,9 +786,14 @@ class _Power:
         m = self.model
         fc = np.zeros(m.ndof)
         if lam.size:
-            fc = -np.asarray(m.constraint_jacobian(t, q).T @ lam).reshape(-1)
-        D = m.damping_matrix()
+            Cq = m.constraint_jacobian(t, q)
+            if self._cqt[0] is not Cq:       # the model caches C_q per active set
+                self._cqt = (Cq, Cq.T.tocsr() if hasattr(Cq, "tocsr") else np.asarray(Cq).T)
+            fc = -np.asarray(self._cqt[1] @ lam).reshape(-1)
+        D = self._D
         fd = -np.asarray(D @ v).reshape(-1) if D is not None else np.zeros(m.ndof)
+        if self._extra is not None:
+            return fc, fd, self._extra.force(t, q, v)
         fa = np.zeros(m.ndof)
         for ef in m.extra_forces:
             fa += ef.force(t, q, v)
