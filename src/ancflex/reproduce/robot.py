@@ -804,7 +804,7 @@ class _Power:
 
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False, reduced_modes: int | None = None):
+                   reduced: bool = False, reduced_modes: int | None = None, compiled="auto"):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
@@ -813,7 +813,9 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     expanded full coordinates, ``solution.q`` holds the reduced ones (``system.expand``, the
     system is ``ctl.simulated_system``), and the energy terms are not recorded.
     ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
-    (the controller is still designed on ``design_modes``).
+    (the controller is still designed on ``design_modes``).  ``compiled`` is the
+    integrator's option (``"auto"``: the compiled path when the system has one, see
+    ``docs/compiled.md``; ``False``: the Python path).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
@@ -866,7 +868,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     w = SampleEventFilter(writer) if writer is not None else None
     sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
-                   start="consistent")
+                   start="consistent", compiled=compiled)
     if energy_terms:
         q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
         _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
