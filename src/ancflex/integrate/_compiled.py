@@ -254,9 +254,12 @@ def _describe_reduced(red) -> CompiledSystem | str:
         return ("the reduced model evaluates its nonlinear force in full coordinates "
                 "(call precompute_tensors() for the compiled path)")
     model = red.model
-    parts = _model_parts(model, groups=False)
+    parts = _model_parts(model, groups=False, extras=True)
     if isinstance(parts, str):
         return parts
+    ext = extra_arrays(model, T=red.T)     # drag, floor contact at T e, projected
+    if isinstance(ext, str):
+        return ext
     ten = tensor_arrays(red.nonlinear)
     if ten is None:
         return "reduced tensors with groups evaluated in full coordinates"
@@ -276,7 +279,7 @@ def _describe_reduced(red) -> CompiledSystem | str:
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
             f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
             np.array([float(a), float(b), 0.0, float(bws), float(model.dim)]),
-            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws))
+            _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws), ext)
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,

@@ -829,6 +829,12 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
                 warnings.simplefilter("ignore", ProjectionWarning)
                 red = reduce(m, boundary=[u.node for u in ctl.units], modes=int(reduced_modes))
             red._initial = None        # project the initial state with the velocity field
+        if compiled is not False:
+            # the compiled path needs the exact reduced tensors (the Green-Lagrange force is
+            # cubic in the reduced coordinates); on a copy, the design model stays as it is
+            import copy
+            red = copy.copy(red)
+            red.precompute_tensors()
         ctl.simulated_system = red
         energy_terms = False
 
