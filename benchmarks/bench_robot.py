@@ -28,7 +28,7 @@ def one(t_end: float, compiled, reduced: bool) -> dict:
     def sim(*a, **k):
         w0, c0 = time.perf_counter(), time.process_time()
         try:
-            return orig(*a, compiled=compiled, **k)
+            return orig(*a, **k)
         finally:
             tm["wall"] = time.perf_counter() - w0
             tm["cpu"] = time.process_time() - c0
@@ -37,7 +37,8 @@ def one(t_end: float, compiled, reduced: bool) -> dict:
     try:
         cfg = R.FlippingRobot(t_end=t_end)
         w0, c0 = time.perf_counter(), time.process_time()
-        m, ctl, body, info, sol, rows = R.simulate_robot(cfg, progress=False, reduced=reduced)
+        m, ctl, body, info, sol, rows = R.simulate_robot(cfg, progress=False, reduced=reduced,
+                                                       compiled=compiled)
         tm["total_wall"] = time.perf_counter() - w0
         tm["total_cpu"] = time.process_time() - c0
     finally:

@@ -126,3 +126,20 @@ def test_compiled_robot_equals_the_python_path(both_paths):
     for k in ("delta_energy", "work_constraints_drive", "dissipated_structural",
               "work_drag_and_floor", "impact_jumps"):
         assert abs(ea[k] - eb[k]) <= 1e-8 * abs(eb[k]), k
+
+
+def test_compiled_reduced_robot_equals_the_python_path():
+    """The Craig-Bampton robot (14 DOF, drag and floor evaluated at ``T e`` and projected):
+    compiled (exact reduced tensors) and Python (full-coordinate force) paths take the same
+    Newton iterations and give the same trajectory to 1e-10 relative (measured 2e-12)."""
+    from ancflex.reproduce.robot import FlippingRobot, simulate_robot
+    sols = {}
+    for comp in ("auto", False):
+        cfg = FlippingRobot(t_end=0.3)
+        *_, sol, _ = simulate_robot(cfg, progress=False, reduced=True, compiled=comp)
+        sols[comp] = sol
+    a, b = sols["auto"], sols[False]
+    assert a.stats["compiled"] is True and b.stats["compiled"] is False
+    for k in ("n_steps", "n_newton", "n_factorizations", "n_rejected"):
+        assert a.stats[k] == b.stats[k], k
+    assert np.max(np.abs(a.q - b.q)) <= 1e-10 * np.max(np.abs(b.q))
