@@ -3,10 +3,11 @@
     PYTHONPATH=src python benchmarks/robot_release_spike.py [OUT.png] [--t-end 2.40]
 
 Runs the robot with growth 6, ``new_foot_lock = "landing"``, ``latched_push = 0.1``,
-``latch_delay = 0.8`` (release of A and lock of B at 2.35779 s) three ways: as is, with the
-step regrown only after 50 good steps (``ancflex.integrate.base.STEP_GROW_AFTER``), with
-``rho_inf = 0.7``; prints the largest energy, the energy-balance residual and the rejected
-steps, and draws energy, the released end's slope acceleration, the step size and the length
+``latch_delay = 0.8`` (release of A and lock of B at 2.35779 s) four ways: with the step
+doubled back after every 4 good steps (the default), with ``regrow_check=True`` (doubled back
+only when the local error estimate allows it), with the step regrown only after 50 good steps
+(``ancflex.integrate.base.STEP_GROW_AFTER``), with ``rho_inf = 0.7``; prints the largest
+energy, the energy-balance residual and the rejected steps, and draws energy, the released end's slope acceleration, the step size and the length
 of its slope vector around the release (default ``docs/figures/robot_release_spike.png``).
 """
 from __future__ import annotations
@@ -27,7 +28,9 @@ def run(mode: str, t_end: float):
     if mode == "rho07":
         kw["rho_inf"] = 0.7
     try:
-        m, ctl, body, info, sol, rows = R.simulate_robot(R.FlippingRobot(**kw), progress=False)
+        m, ctl, body, info, sol, rows = R.simulate_robot(
+            R.FlippingRobot(**kw), progress=False,
+            integrator_options={"regrow_check": mode == "default"})
     finally:
         B.STEP_GROW_AFTER = old
     eb = R.energy_balance(m, sol, rows)
@@ -43,14 +46,14 @@ def main(argv=None):
     ap.add_argument("out", nargs="?", default="docs/figures/robot_release_spike.png")
     ap.add_argument("--t-end", type=float, default=2.40)
     a = ap.parse_args(argv)
-    res = {mode: run(mode, a.t_end) for mode in ("default", "grow50", "rho07")}
+    res = {mode: run(mode, a.t_end) for mode in ("unguarded", "default", "grow50", "rho07")}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(4, 1, figsize=(8, 9.5), sharex=True)
-    labels = {"default": "default step control (doubling after 4 good steps)",
-              "grow50": "step regrown only after 50 good steps"}
-    for (mode, st) in (("default", "r-"), ("grow50", "b--")):
+    labels = {"unguarded": "default: step doubled after every 4 good steps",
+              "default": "regrow_check: doubled only when the error estimate allows it"}
+    for (mode, st) in (("unguarded", "r-"), ("default", "b--")):
         sol, t_rel = res[mode]
         t = (sol.t - t_rel) * 1e3
         sel = (t > -3) & (t < 8)

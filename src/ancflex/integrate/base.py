@@ -164,8 +164,9 @@ class Integrator:
         Start and end time (``t_bound > t0``).
     h : float
         Nominal (constant) step.  The step is halved after a failed Newton iteration (down to
-        ``min_step``) and doubled back after ``STEP_GROW_AFTER`` good steps; there is no
-        local error control.  Steps are shortened to land exactly on ``t_bound`` and on
+        ``min_step``) and doubled back after ``STEP_GROW_AFTER`` good steps (generalized-alpha
+        with ``regrow_check=True``: only when its local error estimate allows it); there is no
+        other local error control.  Steps are shortened to land exactly on ``t_bound`` and on
         time events.
     events : sequence of StateEvent / TimeEvent
     min_step : float, optional
@@ -414,13 +415,20 @@ class Integrator:
     # ----------------------------------------------------------------- internals
     def _accept(self, new: State, h: float) -> None:
         new.h = h
+        old = self.state
         self.state = new
         self.n_steps += 1
         if self.h < self.h_nominal:
             self._n_good += 1
             if self._n_good >= STEP_GROW_AFTER:
-                self.h = min(2.0 * self.h, self.h_nominal)
+                if self._may_grow(old, new, h):
+                    self.h = min(2.0 * self.h, self.h_nominal)
                 self._n_good = 0
+
+    def _may_grow(self, old: State, new: State, h: float) -> bool:
+        """May the step be doubled after the accepted step ``old -> new`` of length ``h``?
+        (Methods with an error estimate override this; default: yes.)"""
+        return True
 
     def _locate_events(self, st: State, h: float, new: State, g_new, crossed):
         """Re-step from ``st`` to find the earliest crossing of the ``crossed`` events."""

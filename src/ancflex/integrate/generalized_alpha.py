@@ -96,6 +96,12 @@ from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weight
 
 #: Default spectral radius at infinity (mild high-frequency damping).
 DEFAULT_RHO_INF = 0.8
+#: With ``regrow_check=True``, after a step-size reduction the step is doubled back only when
+#: the Newmark-type local error estimate of the doubled step, ``8 h^2 |beta - 1/6| |a_{n+1} -
+#: a_n|``, is below ``GROW_ATOL + GROW_RTOL |q|`` in every coordinate (issue 12: a step
+#: regrown while a released end still rang converged to a spurious solution, docs/robot.md).
+GROW_RTOL = 1e-3
+GROW_ATOL = 1e-6
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +138,12 @@ class GeneralizedAlpha(Integrator):
         instead of carrying their multipliers in the saddle system, and factorise the
         remaining matrix by Cholesky (CHOLMOD) when it is symmetric (see
         :mod:`ancflex.solvers._sparse`); ``False``: SuperLU on the full saddle system.
+    regrow_check : bool
+        After a step-size reduction, double the step back only when the local error estimate
+        of the doubled step allows it (``GROW_RTOL``, ``GROW_ATOL``; see :meth:`_may_grow`).
+        Default ``False``: doubled after every ``STEP_GROW_AFTER`` good steps, as before.
+        Recommended for runs with hard releases (a clamped, bent end let go: docs/robot.md,
+        "The spikes after a release").
     compiled : {'auto', True, False}
         Run the Newton iteration in compiled code (:mod:`ancflex.integrate._compiled`, same
         algorithm and tolerances) when the system has a compiled description: 'auto' (default)
@@ -152,8 +164,9 @@ class GeneralizedAlpha(Integrator):
 
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
                  start: str = "perturbed", eliminate_fixed: bool = True,
-                 compiled: bool | str = "auto", **options):
+                 compiled: bool | str = "auto", regrow_check: bool = False, **options):
         self.eliminate_fixed = bool(eliminate_fixed)
+        self.regrow_check = bool(regrow_check)
         self._sparse_solver = None   # SparseIterationSolver: patterns + symbolic analysis
         self.rho_inf = float(rho_inf)
         self.alpha_m, self.alpha_f, self.beta, self.gamma = chung_hulbert_parameters(rho_inf)
@@ -208,6 +221,16 @@ class GeneralizedAlpha(Integrator):
                   + np.asarray(self.system.constraint_time_derivative(t, q), dtype=float))
             st.velocity_constraint_residual = float(np.max(np.abs(cv)))
         return st
+
+    def _may_grow(self, old: State, new: State, h: float) -> bool:
+        """With ``regrow_check``: double the step only when the local error estimate of the doubled step
+        (``(2h)^2 |beta - 1/6| |2 (a_{n+1} - a_n)|``, Zienkiewicz-Xie's estimate for
+        Newmark-type schemes with the acceleration change doubling with the step) is within
+        ``GROW_ATOL + GROW_RTOL |q|``."""
+        if not self.regrow_check or old is None or old.a.shape != new.a.shape:
+            return True
+        e = 8.0 * h * h * abs(self.beta - 1.0 / 6.0) * np.abs(new.a - old.a)
+        return bool(np.all(e <= GROW_ATOL + GROW_RTOL * np.abs(new.q)))
 
     def consistent_accelerations(self, t, q, v):
         """As :meth:`Integrator.consistent_accelerations`, in compiled code when the compiled

@@ -804,7 +804,8 @@ class _Power:
 
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False, reduced_modes: int | None = None, compiled="auto"):
+                   reduced: bool = False, reduced_modes: int | None = None, compiled="auto",
+                   integrator_options: dict | None = None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
@@ -815,7 +816,8 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
     (the controller is still designed on ``design_modes``).  ``compiled`` is the
     integrator's option (``"auto"``: the compiled path when the system has one, see
-    ``docs/compiled.md``; ``False``: the Python path).
+    ``docs/compiled.md``; ``False``: the Python path).  ``integrator_options`` are further
+    options of the integrator (e.g. ``{"regrow_check": True}``, docs/robot.md).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
@@ -874,7 +876,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     w = SampleEventFilter(writer) if writer is not None else None
     sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
-                   start="consistent", compiled=compiled)
+                   start="consistent", compiled=compiled, **(integrator_options or {}))
     if energy_terms:
         q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
         _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
