@@ -770,6 +770,15 @@ class _Power:
         self.model = model
         self.rows = []   # (t, P_constraint, P_damping, P_drag, tag) tag 'post' or 'pre'
         self.integ = None
+        D = model.damping_matrix()           # constant (Rayleigh): dense, once
+        self._D = None if D is None else np.asarray(D.toarray() if hasattr(D, "toarray") else D)
+        self._cqt = (None, None)             # (C_q, C_q^T) of the active set
+        self._extra = None                   # the extra forces in compiled code, if possible
+        try:
+            from ..integrate._extra_compiled import CompiledExtraForces
+            self._extra = CompiledExtraForces(model)
+        except (ImportError, ValueError):
+            pass
 
     def forces(self, t, q, v, lam):
         """Generalized forces on the strip: constraints ``-C_q^T lam``, structural damping
@@ -777,9 +786,14 @@ class _Power:
         m = self.model
         fc = np.zeros(m.ndof)
         if lam.size:
-            fc = -np.asarray(m.constraint_jacobian(t, q).T @ lam).reshape(-1)
-        D = m.damping_matrix()
+            Cq = m.constraint_jacobian(t, q)
+            if self._cqt[0] is not Cq:       # the model caches C_q per active set
+                self._cqt = (Cq, Cq.T.tocsr() if hasattr(Cq, "tocsr") else np.asarray(Cq).T)
+            fc = -np.asarray(self._cqt[1] @ lam).reshape(-1)
+        D = self._D
         fd = -np.asarray(D @ v).reshape(-1) if D is not None else np.zeros(m.ndof)
+        if self._extra is not None:
+            return fc, fd, self._extra.force(t, q, v)
         fa = np.zeros(m.ndof)
         for ef in m.extra_forces:
             fa += ef.force(t, q, v)
@@ -790,7 +804,8 @@ class _Power:
 
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False, reduced_modes: int | None = None):
+                   reduced: bool = False, reduced_modes: int | None = None, compiled="auto",
+                   integrator_options: dict | None = None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
@@ -799,7 +814,10 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     expanded full coordinates, ``solution.q`` holds the reduced ones (``system.expand``, the
     system is ``ctl.simulated_system``), and the energy terms are not recorded.
     ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
-    (the controller is still designed on ``design_modes``).
+    (the controller is still designed on ``design_modes``).  ``compiled`` is the
+    integrator's option (``"auto"``: the compiled path when the system has one, see
+    ``docs/compiled.md``; ``False``: the Python path).  ``integrator_options`` are further
+    options of the integrator (e.g. ``{"regrow_check": True}``, docs/robot.md).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
@@ -813,6 +831,12 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
                 warnings.simplefilter("ignore", ProjectionWarning)
                 red = reduce(m, boundary=[u.node for u in ctl.units], modes=int(reduced_modes))
             red._initial = None        # project the initial state with the velocity field
+        if compiled is not False:
+            # the compiled path needs the exact reduced tensors (the Green-Lagrange force is
+            # cubic in the reduced coordinates); on a copy, the design model stays as it is
+            import copy
+            red = copy.copy(red)
+            red.precompute_tensors()
         ctl.simulated_system = red
         energy_terms = False
 
@@ -852,7 +876,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     w = SampleEventFilter(writer) if writer is not None else None
     sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
-                   start="consistent")
+                   start="consistent", compiled=compiled, **(integrator_options or {}))
     if energy_terms:
         q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
         _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
