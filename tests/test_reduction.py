@@ -71,7 +71,10 @@ def rigid_motion(model, R, c, q=None):
 
 
 def lstsq_residual(red, q):
+    # columns scaled to unit norm first: mass-normalised modes of a light plate have norms up to
+    # 1e5, and the unscaled least-squares fit loses ~1e-10 to that conditioning, not to the span
     T = red.T.toarray()
+    T = T / np.linalg.norm(T, axis=0)
     e = np.linalg.lstsq(T, q, rcond=None)[0]
     return np.linalg.norm(T @ e - q) / np.linalg.norm(q)
 
