@@ -138,47 +138,68 @@ def steady(n: int, steps: int, warm: int = 2, h: float = 1e-3, **kw) -> dict:
         for _ in range(warm):
             integ.step()
         t1 = time.perf_counter()
+        c1 = time.process_time()
         it0, f0 = integ.n_newton, integ.n_factorizations
+        ss = getattr(integ, "_sparse_solver", None)
+        pcg0 = ss.n_pcg_iterations if ss is not None else 0
         for _ in range(steps):
             integ.step()
         t2 = time.perf_counter()
-    backend = integ._sparse_solver.backend_used if getattr(integ, "_sparse_solver", None) else "superlu (saddle)"
-    return dict(ndof=m.ndof, step=(t2 - t1) / steps, setup=t1 - t0, steps=steps,
-                newton=(integ.n_newton - it0) / steps, fact=(integ.n_factorizations - f0) / steps,
-                backend=backend)
+        c2 = time.process_time()
+    backend = ss.backend_used if ss is not None else "superlu (saddle)"
+    newton = (integ.n_newton - it0) / steps
+    pcg = ((ss.n_pcg_iterations - pcg0) / max(integ.n_newton - it0, 1)) if ss is not None else 0.0
+    return dict(ndof=m.ndof, step=(t2 - t1) / steps, cpu=(c2 - c1) / steps, setup=t1 - t0,
+                steps=steps, newton=newton, fact=(integ.n_factorizations - f0) / steps,
+                backend=backend, pcg=pcg)
 
 
 STEADY_STEPS = {2: 50, 4: 40, 8: 20, 16: 10, 32: 5, 64: 3}
 
 
-def scaling_series(sizes, old_up_to: int = 32) -> None:
-    """Per-step cost, old path (SuperLU on the saddle system) against the new one (pins
-    eliminated, CHOLMOD), full and modified Newton; growth per doubling of coordinates."""
-    print("\nper-step cost after 2 warm-up steps (1 BLAS thread), h = 1e-3, rho_inf = 1:")
-    print(f"{'mesh':>7} {'ndof':>6} {'path':>34} {'steps':>5} {'Newton/st':>9} {'LU/st':>6} "
-          f"{'setup s':>8} {'ms/step':>9} {'x prev':>7} {'per doubling':>12}")
+#: the cases of the scaling series: label -> GeneralizedAlpha options
+SCALING_CASES = {
+    "saddle SuperLU, full": dict(eliminate_fixed=False),
+    "direct, full": dict(sparse_solve="direct"),
+    "direct, modified": dict(sparse_solve="direct", newton="modified"),
+    "pcg, full": dict(sparse_solve="pcg"),
+    "pcg, modified": dict(sparse_solve="pcg", newton="modified"),
+}
+
+
+def scaling_series(sizes, old_up_to: int = 16, cases=None) -> None:
+    """Per-step cost, old path (SuperLU on the saddle system) against the eliminated one
+    (direct: CHOLMOD per refresh; pcg: conjugate gradients preconditioned by the constant
+    part), full and modified Newton; growth per doubling of coordinates of the CPU time per
+    step (``x prev ** (1 / log2(ndof ratio))``: 2.0 = linear) and of the CPU time per
+    coordinate (1.0 = linear)."""
+    print("\nper-step cost after 2 warm-up steps (1 BLAS thread), h = 1e-3, rho_inf = 1; "
+          "growth columns from the CPU time")
+    print(f"{'mesh':>7} {'ndof':>6} {'path':>32} {'steps':>5} {'Newton/st':>9} {'PCG/it':>6} "
+          f"{'setup s':>8} {'ms/step':>8} {'cpu ms':>8} {'x prev':>6} {'/doubling':>9} "
+          f"{'per coord':>9}")
     prev = {}
     for n in sizes:
-        cases = []
-        if n <= old_up_to:
-            cases.append(("saddle SuperLU, full Newton", dict(eliminate_fixed=False)))
-        cases += [("eliminated, full Newton", {}),
-                  ("eliminated, modified Newton", dict(newton="modified"))]
-        for label, kw in cases:
+        for label, kw in SCALING_CASES.items():
+            if cases is not None and label not in cases:
+                continue
+            if label.startswith("saddle") and n > old_up_to:
+                continue
             # modified Newton refreshes every few steps: time more steps to average that in
             steps = STEADY_STEPS[n] * (3 if kw.get("newton") == "modified" else 1)
             r = steady(n, steps, **kw)
             name = f"{label} [{r['backend']}]"
-            grow = per_d = ""
+            grow = per_d = per_c = ""
             if label in prev:
-                ratio = r["step"] / prev[label][0]
+                ratio = r["cpu"] / prev[label][0]
                 doublings = np.log2(r["ndof"] / prev[label][1])
                 grow = f"{ratio:.2f}"
                 per_d = f"{ratio ** (1.0 / doublings):.2f}"
-            prev[label] = (r["step"], r["ndof"])
-            print(f"{n:>3} x {n:<3} {r['ndof']:6d} {name:>34} {r['steps']:5d} {r['newton']:9.2f} "
-                  f"{r['fact']:6.2f} {r['setup']:8.2f} {1e3 * r['step']:9.2f} {grow:>7} {per_d:>12}",
-                  flush=True)
+                per_c = f"{(ratio * prev[label][1] / r['ndof']) ** (1.0 / doublings):.2f}"
+            prev[label] = (r["cpu"], r["ndof"])
+            print(f"{n:>3} x {n:<3} {r['ndof']:6d} {name:>32} {r['steps']:5d} {r['newton']:9.2f} "
+                  f"{r['pcg']:6.1f} {r['setup']:8.2f} {1e3 * r['step']:8.2f} {1e3 * r['cpu']:8.2f} "
+                  f"{grow:>6} {per_d:>9} {per_c:>9}", flush=True)
 
 
 def main() -> None:
@@ -186,9 +207,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--scaling", type=int, nargs="*", default=None,
                     help="only the per-step scaling series for these meshes (e.g. 2 4 8 16 32 64)")
+    ap.add_argument("--cases", nargs="+", default=None, choices=list(SCALING_CASES),
+                    help="with --scaling: only these paths")
     args = ap.parse_args()
     if args.scaling is not None:
-        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64))
+        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64), cases=args.cases)
         return
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     print(f"BLAS pools: {blas}")

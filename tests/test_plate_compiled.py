@@ -162,3 +162,31 @@ def test_compiled_kernels_without_numba(monkeypatch):
     m.compiled_kernels = True
     with pytest.raises(InputError, match="numba"):
         m.finalize()
+
+
+@pytest.mark.parametrize("dense", [False, True])
+def test_run_scatter_matches_per_entry_scatter(rng, dense):
+    """The scatter by runs of 12 contiguous slots (a node's coordinates in a CSR or dense
+    row) adds the same tangent as the scatter entry by entry."""
+    m = Model(3)
+    m.add_mesh(rectangular_plate(0.3, 0.2, 4, 3), material=MAT, thickness=0.01)
+    m.dense_tangent = dense
+    m.finalize()
+    g = m.groups[0]
+    ck = SymmetricPlateKernel(g.family)
+    block_slot = np.empty(g.csr_map.size, dtype=np.int64)
+    block_slot[g.family.native_order()] = g.dense_map if dense else g.csr_map
+    runs = ck.slot_map(block_slot)
+    assert runs.shape == (g.family.nel, 48, 4)
+    entries = CompiledPlateKernel.slot_map(ck, block_slot)
+    assert entries.shape == (g.family.nel, 2304)
+    ck.set_assembly(block_slot, g.scalar_conn)
+    X = (m.reference_coordinates() + 0.02 * rng.standard_normal(m.ndof)).reshape(m.nscalar, 3)[
+        g.scalar_conn]
+    size = m.ndof**2 if dense else m._Kc_csr_data.size
+    d1, d2 = np.zeros(size), np.zeros(size)
+    Q1, Q2 = np.zeros((m.nscalar, 3)), np.zeros((m.nscalar, 3))
+    ck.assemble(X, d1, Q1, runs)
+    ck.assemble(X, d2, Q2, entries)
+    assert np.abs(d1).max() > 0
+    assert rel(d1, d2) < 1e-14 and rel(Q1, Q2) == 0.0

@@ -331,31 +331,74 @@ def _sym_tables(plate):
             TYs, TYd, TYm, TXs, TXd, TXm)
 
 
-def _combine_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every local entry ``o = (ax bx) * 144 + (3 i + j) * 16 + (ay by)`` (the layout of
-    :func:`local_to_block_index`): its index in ``Ks`` (10, 6, 10) and the two in ``Km``
-    (16, 9, 16) whose sum is the tangent: ``K^xx+yy(a, b) + K^xy(a, b) + K^xy(b, a)^T``."""
+def _sym4() -> np.ndarray:
     sym4 = np.empty((4, 4), dtype=np.int64)
     k = 0
     for a in range(4):
         for b in range(a, 4):
             sym4[a, b] = sym4[b, a] = k
             k += 1
+    return sym4
+
+
+def _combine_maps() -> tuple[np.ndarray, np.ndarray]:
+    """The symmetric kernel's local layout ``o = ((4 ax + bx) 16 + 4 ay + by) 9 + 3 i + j``
+    is that of ``Km`` (16, 16, 9: K^xy), so the tangent entry ``o`` is ``Ks[i_s[o]] + Km[o] +
+    Km[i_t[o]]``: ``K^xx+yy(a, b) + K^xy(a, b) + K^xy(b, a)^T`` with ``Ks`` (10, 10, 6) over
+    the symmetric pairs.  int16 maps (small enough to stay in L1 next to ``Ks``, ``Km``)."""
+    sym4 = _sym4()
     sym3 = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
-    i_s = np.empty(2304, dtype=np.int64)
-    i_m = np.empty(2304, dtype=np.int64)
-    i_t = np.empty(2304, dtype=np.int64)
+    i_s = np.empty(2304, dtype=np.int16)
+    i_t = np.empty(2304, dtype=np.int16)
     for ax in range(4):
         for bx in range(4):
-            for i in range(3):
-                for j in range(3):
-                    for ay in range(4):
-                        for by in range(4):
-                            o = (4 * ax + bx) * 144 + (3 * i + j) * 16 + 4 * ay + by
-                            i_s[o] = (sym4[ax, bx] * 6 + sym3[i, j]) * 10 + sym4[ay, by]
-                            i_m[o] = ((4 * ax + bx) * 9 + 3 * i + j) * 16 + 4 * ay + by
-                            i_t[o] = ((4 * bx + ax) * 9 + 3 * j + i) * 16 + 4 * by + ay
-    return i_s, i_m, i_t
+            for ay in range(4):
+                for by in range(4):
+                    for i in range(3):
+                        for j in range(3):
+                            o = ((4 * ax + bx) * 16 + 4 * ay + by) * 9 + 3 * i + j
+                            i_s[o] = (sym4[ax, bx] * 10 + sym4[ay, by]) * 6 + sym3[i, j]
+                            i_t[o] = ((4 * bx + ax) * 16 + 4 * by + ay) * 9 + 3 * j + i
+    return i_s, i_t
+
+
+def _block_bases() -> np.ndarray:
+    """``bases[a, b] = (offset in Ks, offset in Km, offset in Km transposed)`` of the 3 x 3
+    block ``(a, b)`` (shape functions node-major) of the element matrix: its entry ``(i, j)``
+    is ``Ks[bs + sym3(i, j)] + Km[bm + 3 i + j] + Km[bt + 3 j + i]`` (layouts of
+    :func:`_combine_maps`)."""
+    from .plate import KIND_SLOPES, NODE_CORNERS
+    axy = [(2 * ix + sx, 2 * iy + sy) for ix, iy in NODE_CORNERS for sx, sy in KIND_SLOPES]
+    sym4 = _sym4()
+    out = np.empty((16, 16, 3), dtype=np.int64)
+    for a in range(16):
+        ax, ay = axy[a]
+        for b in range(16):
+            bx, by = axy[b]
+            out[a, b] = ((sym4[ax, bx] * 10 + sym4[ay, by]) * 6,
+                         ((4 * ax + bx) * 16 + 4 * ay + by) * 9,
+                         ((4 * bx + ax) * 16 + 4 * by + ay) * 9)
+    return out
+
+
+def sym_local_to_block_index() -> np.ndarray:
+    """For each local entry of the symmetric kernel (layout of :func:`_combine_maps`) its flat
+    index in a (16, 16, 3, 3) block."""
+    from .plate import KIND_SLOPES, NODE_CORNERS
+    A = np.empty((4, 4), dtype=np.int64)
+    a = 0
+    for ix, iy in NODE_CORNERS:
+        for sx, sy in KIND_SLOPES:
+            A[2 * ix + sx, 2 * iy + sy] = a
+            a += 1
+    out = np.empty((16, 16, 9), dtype=np.int64)
+    for ax in range(4):
+        for bx in range(4):
+            for ay in range(4):
+                for by in range(4):
+                    for ij in range(9):
+                        out[4 * ax + bx, 4 * ay + by, ij] = (A[ax, ay] * 16 + A[bx, by]) * 9 + ij
+    return out.ravel()
 
 
 if HAVE_NUMBA:
@@ -364,28 +407,67 @@ if HAVE_NUMBA:
     # NaN and inf still propagate to the integrator's finiteness checks
     _FM = {"reassoc", "contract"}
 
+    @njit(cache=True)
+    def _workspace(n):
+        """Work arrays of :func:`_element_sym` for ``n x n`` Gauss points (allocated once per
+        assembly, not per element)."""
+        ng = n * n
+        return (np.empty((3, ng)), np.empty((3, ng)), np.empty((3, ng)), np.empty((3, ng)),
+                np.empty((n, n * 6)), np.empty((n, n * 6)), np.empty((n, n * 9)),
+                np.empty((10, n * 6)), np.empty((10, n * 6)), np.empty((16, n * 9)),
+                np.empty((n, 60)), np.empty((n, 60)), np.empty((n, 144)))
+
+    @njit(cache=True, fastmath=_FM, inline="always")
+    def _acc_rows(out, Z, c, g0, nb, m):
+        """``out[:m] += sum_{g in [g0, g0 + nb)} c[g] Z[g, :m]`` for ``nb <= 4``: one load and
+        store of ``out`` per up to 4 products (the inner loop is vectorised)."""
+        if nb == 4:
+            c0, c1, c2, c3 = c[g0], c[g0 + 1], c[g0 + 2], c[g0 + 3]
+            Z0, Z1, Z2, Z3 = Z[g0], Z[g0 + 1], Z[g0 + 2], Z[g0 + 3]
+            for r in range(m):
+                out[r] += c0 * Z0[r] + c1 * Z1[r] + c2 * Z2[r] + c3 * Z3[r]
+        elif nb == 3:
+            c0, c1, c2 = c[g0], c[g0 + 1], c[g0 + 2]
+            Z0, Z1, Z2 = Z[g0], Z[g0 + 1], Z[g0 + 2]
+            for r in range(m):
+                out[r] += c0 * Z0[r] + c1 * Z1[r] + c2 * Z2[r]
+        elif nb == 2:
+            c0, c1 = c[g0], c[g0 + 1]
+            Z0, Z1 = Z[g0], Z[g0 + 1]
+            for r in range(m):
+                out[r] += c0 * Z0[r] + c1 * Z1[r]
+        else:
+            c0 = c[g0]
+            Z0 = Z[g0]
+            for r in range(m):
+                out[r] += c0 * Z0[r]
+
     @njit(cache=True, fastmath=_FM)
-    def _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km):
+    def _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km,
+                     ws):
         """Force ``Qe`` (16, 3) and the tangent parts ``Ks`` (600: K^xx + K^yy over the
-        symmetric index pairs) and ``Km`` (2304: K^xy) of element ``e``."""
+        symmetric index pairs, layout (kx, ky, ij)) and ``Km`` (2304: K^xy, (kx, ky, ij)) of
+        element ``e``.  Both sums have long contiguous inner loops (vectorised): the y sum
+        runs over ``(gx, ij)`` with the y table entry broadcast, its result is transposed,
+        and the x sum runs over ``(ky, ij)``."""
+        Rx, Ry, Px, Py, Hs, Hd, Hm, Z1s, Z1d, Z1m, Z2s, Z2d, Z2m = ws
         t = grp[e]
         n = TYs.shape[1]
         ng = n * n
         c11, c12, c22, c33 = cv[0], cv[1], cv[2], cv[3]
-        Rx = np.zeros((3, ng))
-        Ry = np.zeros((3, ng))
+        for i in range(3):
+            for g in range(ng):
+                Rx[i, g] = 0.0
+                Ry[i, g] = 0.0
         for a in range(16):
             for i in range(3):
                 xa = X[e, a, i]
                 for g in range(ng):
                     Rx[i, g] += xa * DxT[t, a, g]
                     Ry[i, g] += xa * DyT[t, a, g]
-        Px = np.empty((3, ng))
-        Py = np.empty((3, ng))
-        Hs = np.empty((ng, 6))      # xx, symmetric: 00 01 02 11 12 22
-        Hd = np.empty((ng, 6))      # yy
-        Hm = np.empty((ng, 9))      # xy
         for g in range(ng):
+            gx = g // n
+            gy = g - gx * n
             w = W[t, g]
             x0, x1, x2 = Rx[0, g], Rx[1, g], Rx[2, g]
             y0, y1, y2 = Ry[0, g], Ry[1, g], Ry[2, g]
@@ -396,6 +478,8 @@ if HAVE_NUMBA:
             n2 = (c12 * e1 + c22 * e2) * w
             n3 = (c33 * e3) * w
             s = 0
+            o6 = gx * 6
+            o9 = gx * 9
             for i in range(3):
                 xi = Rx[i, g]
                 yi = Ry[i, g]
@@ -406,87 +490,138 @@ if HAVE_NUMBA:
                 for j in range(3):
                     xj = Rx[j, g]
                     yj = Ry[j, g]
-                    Hm[g, 3 * i + j] = c12 * xw * yj + c33 * yw * xj
+                    Hm[gy, o9 + 3 * i + j] = c12 * xw * yj + c33 * yw * xj
                     if j >= i:
-                        Hs[g, s] = c11 * xw * xj + c33 * yw * yj
-                        Hd[g, s] = c33 * xw * xj + c22 * yw * yj
+                        Hs[gy, o6 + s] = c11 * xw * xj + c33 * yw * yj
+                        Hd[gy, o6 + s] = c33 * xw * xj + c22 * yw * yj
                         s += 1
-            Hs[g, 0] += n1
-            Hs[g, 3] += n1
-            Hs[g, 5] += n1
-            Hd[g, 0] += n2
-            Hd[g, 3] += n2
-            Hd[g, 5] += n2
-            Hm[g, 0] += n3
-            Hm[g, 4] += n3
-            Hm[g, 8] += n3
+            Hs[gy, o6] += n1
+            Hs[gy, o6 + 3] += n1
+            Hs[gy, o6 + 5] += n1
+            Hd[gy, o6] += n2
+            Hd[gy, o6 + 3] += n2
+            Hd[gy, o6 + 5] += n2
+            Hm[gy, o9] += n3
+            Hm[gy, o9 + 4] += n3
+            Hm[gy, o9 + 8] += n3
         for a in range(16):
             for i in range(3):
                 acc = 0.0
                 for g in range(ng):
                     acc += DxT[t, a, g] * Px[i, g] + DyT[t, a, g] * Py[i, g]
                 Qe[a, i] = acc
-        # y sums: Z*[gx, s, k] (s: ij, k: (ay by))
-        Zs = np.zeros((n, 60))
-        Zd = np.zeros((n, 60))
-        Zm = np.zeros((n, 144))
+        # y sums: Z1*[ky, (gx, ij)] = sum_gy T*[gy, ky] H*[gy, (gx, ij)]
+        n6 = n * 6
+        n9 = n * 9
+        for k in range(10):
+            for r in range(n6):
+                Z1s[k, r] = 0.0
+                Z1d[k, r] = 0.0
+        for k in range(16):
+            for r in range(n9):
+                Z1m[k, r] = 0.0
+        # (the Gauss points in blocks of up to 4: 4 products per load and store of Z1)
+        for g0 in range(0, n, 4):
+            nb = min(4, n - g0)
+            for k in range(10):
+                _acc_rows(Z1s[k], Hs, TYs[t, :, k], g0, nb, n6)
+                _acc_rows(Z1d[k], Hd, TYd[t, :, k], g0, nb, n6)
+            for k in range(16):
+                _acc_rows(Z1m[k], Hm, TYm[t, :, k], g0, nb, n9)
+        # transpose to Z2*[gx, (ky, ij)]
         for gx in range(n):
-            for gy in range(n):
-                g = gx * n + gy
+            for k in range(10):
                 for s in range(6):
-                    hs = Hs[g, s]
-                    hd = Hd[g, s]
-                    for k in range(10):
-                        Zs[gx, 10 * s + k] += hs * TYs[t, gy, k]
-                        Zd[gx, 10 * s + k] += hd * TYd[t, gy, k]
+                    Z2s[gx, 6 * k + s] = Z1s[k, 6 * gx + s]
+                    Z2d[gx, 6 * k + s] = Z1d[k, 6 * gx + s]
+            for k in range(16):
                 for s in range(9):
-                    hm = Hm[g, s]
-                    for k in range(16):
-                        Zm[gx, 16 * s + k] += hm * TYm[t, gy, k]
-        # x sums: Ks[kx, s, ky], Km[kx, s, ky]
+                    Z2m[gx, 9 * k + s] = Z1m[k, 9 * gx + s]
+        # x sums: Ks[kx, (ky, ij)], Km[kx, (ky, ij)]
         for r in range(600):
             Ks[r] = 0.0
         for r in range(2304):
             Km[r] = 0.0
-        for gx in range(n):
+        for g0 in range(0, n, 4):
+            nb = min(4, n - g0)
             for kx in range(10):
-                cs = TXs[t, gx, kx]
-                cd = TXd[t, gx, kx]
-                o = 60 * kx
-                for r in range(60):
-                    Ks[o + r] += cs * Zs[gx, r] + cd * Zd[gx, r]
+                _acc_rows(Ks[60 * kx:60 * kx + 60], Z2s, TXs[t, :, kx], g0, nb, 60)
+                _acc_rows(Ks[60 * kx:60 * kx + 60], Z2d, TXd[t, :, kx], g0, nb, 60)
             for kx in range(16):
-                cm = TXm[t, gx, kx]
-                o = 144 * kx
-                for r in range(144):
-                    Km[o + r] += cm * Zm[gx, r]
+                _acc_rows(Km[144 * kx:144 * kx + 144], Z2m, TXm[t, :, kx], g0, nb, 144)
 
     @njit(cache=True, fastmath=_FM)
-    def _assemble_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
+    def _assemble_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_t,
                       slot, data, conn, Qg):
         """Serial: every element's force into ``Qg`` and tangent into ``data`` at ``slot``."""
         Qe = np.empty((16, 3))
         Ks = np.empty(600)
         Km = np.empty(2304)
+        ws = _workspace(TYs.shape[1])
         for e in range(X.shape[0]):
-            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km)
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km,
+                         ws)
             for o in range(2304):
-                data[slot[e, o]] += Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
+                data[slot[e, o]] += Ks[i_s[o]] + Km[o] + Km[i_t[o]]
             for a in range(16):
                 s = conn[e, a]
                 for i in range(3):
                     Qg[s, i] += Qe[a, i]
 
     @njit(cache=True, fastmath=_FM)
-    def _kernel_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_m, i_t,
-                    Q, K):
+    def _assemble_runs(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, bases, runs,
+                       data, conn, Qg):
+        """As :func:`_assemble_sym`, with the slots as runs: ``runs[e, 3 a + i, nb]`` is the
+        slot of the entry (row ``3 a + i``, column ``12 nb``) of the element matrix, and the
+        12 columns of local node ``nb`` follow it (a node's coordinates are contiguous in a
+        CSR or dense row).  Each entry is combined from ``Ks``, ``Km`` by the block offsets
+        ``bases`` (:func:`_block_bases`) and added in place: no per-entry index arrays, and
+        1/12 of the slot map's memory."""
+        Qe = np.empty((16, 3))
         Ks = np.empty(600)
         Km = np.empty(2304)
+        ws = _workspace(TYs.shape[1])
         for e in range(X.shape[0]):
-            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Q[e], Ks, Km)
-            for o in range(2304):
-                K[e, o] = Ks[i_s[o]] + Km[i_m[o]] + Km[i_t[o]]
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Qe, Ks, Km,
+                         ws)
+            for a in range(16):
+                for i in range(3):
+                    r = 3 * a + i
+                    for nb in range(4):
+                        s0 = runs[e, r, nb]
+                        for kind in range(4):
+                            b = 4 * nb + kind
+                            bs = bases[a, b, 0]
+                            bm = bases[a, b, 1] + 3 * i
+                            bt = bases[a, b, 2] + i
+                            o = s0 + 3 * kind
+                            if i == 0:
+                                data[o] += Ks[bs] + Km[bm] + Km[bt]
+                                data[o + 1] += Ks[bs + 1] + Km[bm + 1] + Km[bt + 3]
+                                data[o + 2] += Ks[bs + 2] + Km[bm + 2] + Km[bt + 6]
+                            elif i == 1:
+                                data[o] += Ks[bs + 1] + Km[bm] + Km[bt]
+                                data[o + 1] += Ks[bs + 3] + Km[bm + 1] + Km[bt + 3]
+                                data[o + 2] += Ks[bs + 4] + Km[bm + 2] + Km[bt + 6]
+                            else:
+                                data[o] += Ks[bs + 2] + Km[bm] + Km[bt]
+                                data[o + 1] += Ks[bs + 4] + Km[bm + 1] + Km[bt + 3]
+                                data[o + 2] += Ks[bs + 5] + Km[bm + 2] + Km[bt + 6]
+            for a in range(16):
+                s = conn[e, a]
+                for i in range(3):
+                    Qg[s, i] += Qe[a, i]
 
+    @njit(cache=True, fastmath=_FM)
+    def _kernel_sym(X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, i_s, i_t, Q, K):
+        Ks = np.empty(600)
+        Km = np.empty(2304)
+        ws = _workspace(TYs.shape[1])
+        for e in range(X.shape[0]):
+            _element_sym(e, X, grp, DxT, DyT, W, TYs, TYd, TYm, TXs, TXd, TXm, G0, cv, Q[e], Ks, Km,
+                         ws)
+            for o in range(2304):
+                K[e, o] = Ks[i_s[o]] + Km[o] + Km[i_t[o]]
 
     @njit(cache=True, fastmath=_FM)
     def _force_sym(X, grp, DxT, DyT, W, G0, cv, conn, Qg):
@@ -537,6 +672,8 @@ class SymmetricPlateKernel(CompiledPlateKernel):
         super().__init__(plate)
         self.sym_tables = _sym_tables(plate)
         self.maps = _combine_maps()
+        self.bases = _block_bases()
+        self.local_index = sym_local_to_block_index()
 
     def force_and_local_tangent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.ascontiguousarray(X, dtype=float)
@@ -546,10 +683,17 @@ class SymmetricPlateKernel(CompiledPlateKernel):
         return Q, K
 
     def slot_map(self, block_slot: np.ndarray) -> np.ndarray:
-        """As :meth:`CompiledPlateKernel.slot_map`, int32 when the slots fit (half the memory
-        traffic of the scatter on large meshes)."""
-        slot = super().slot_map(block_slot)
-        return slot.astype(np.int32) if slot.size and slot.max() < 2**31 - 1 else slot
+        """The slots of every element entry in the global data from those of the (nel, 16,
+        16, 3, 3) block layout: as runs (nel, 48, 4) when the 12 coordinates of each node
+        are contiguous in every row (CSR and dense layouts of a node-major numbering), else
+        per entry (nel, 2304) in the kernel's local layout; int32 when the slots fit."""
+        S = block_slot.reshape(self.nel, 16, 16, 3, 3).transpose(0, 1, 3, 2, 4).reshape(
+            self.nel, 48, 4, 12)
+        if S.size and np.array_equal(S, S[..., :1] + np.arange(12)):
+            slot = np.ascontiguousarray(S[..., 0])
+        else:
+            slot = super().slot_map(block_slot)
+        return slot.astype(np.int32) if slot.size and slot.max() < 2**31 - 13 else slot
 
     def set_assembly(self, block_slot: np.ndarray, conn: np.ndarray) -> None:
         self.slot = self.slot_map(block_slot)
@@ -558,11 +702,16 @@ class SymmetricPlateKernel(CompiledPlateKernel):
     def assemble(self, X: np.ndarray, data: np.ndarray, Qg: np.ndarray,
                  slot: np.ndarray | None = None) -> None:
         """Adds every element's tangent into ``data`` at ``slot`` (default: the one of
-        :meth:`set_assembly`; shape (nel, 2304), from :meth:`slot_map`) and its force into
-        ``Qg`` (nscalar, 3)."""
+        :meth:`set_assembly`; from :meth:`slot_map`: runs (nel, 48, 4) or per entry (nel,
+        2304)) and its force into ``Qg`` (nscalar, 3)."""
         X = np.ascontiguousarray(X, dtype=float)
-        _assemble_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps,
-                      self.slot if slot is None else slot, data, self.conn, Qg)
+        slot = self.slot if slot is None else slot
+        if slot.ndim == 3:          # runs (see slot_map)
+            _assemble_runs(X, self.grp, *self.sym_tables, self.G0, self.cv, self.bases,
+                           slot, data, self.conn, Qg)
+        else:
+            _assemble_sym(X, self.grp, *self.sym_tables, self.G0, self.cv, *self.maps,
+                          slot, data, self.conn, Qg)
 
     def add_force(self, X: np.ndarray, Qg: np.ndarray) -> None:
         """Adds every element's membrane force into ``Qg`` (nscalar, 3) (needs

@@ -89,13 +89,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import AncflexWarning, InputError
-from ..solvers._sparse import SparseIterationSolver
+from ..solvers._sparse import PCG_MAXITER, PCG_RTOL, SparseIterationSolver, check_method
 from . import newton as _nw
 from .base import Integrator, State
 from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weighted_max_norm
 
 #: Default spectral radius at infinity (mild high-frequency damping).
 DEFAULT_RHO_INF = 0.8
+#: ``sparse_solve='auto'`` uses PCG from this many coordinates on (where it was measured to
+#: be faster than a Cholesky factorisation per iteration: benchmarks/bench_dynamics.py)
+PCG_AUTO_MIN_NDOF = 5000
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +142,23 @@ class GeneralizedAlpha(Integrator):
         logged at debug level); ``True`` raises ``InputError`` when it is not available;
         ``False`` always runs the Python code.  :meth:`advance` takes chunks of steps in
         compiled code (used by :func:`~ancflex.integrate.simulate`).
+    sparse_solve : {'auto', 'direct', 'pcg'}
+        Sparse path with fixed coordinates eliminated only: 'direct' factorises the iteration
+        matrix at every refresh (CHOLMOD / SuperLU); 'pcg' solves it by conjugate gradients
+        preconditioned with the factor of its constant part ``M + s K_c + s gamma/(beta h)
+        D`` (``system.constant_stiffness()``, ``system.damping_matrix()``), factorised once
+        per step size, so no factorisation per iteration (falls back to 'direct' for a
+        solve that does not converge, and when the matrix is not symmetric); 'auto'
+        (default): 'pcg' from ``PCG_AUTO_MIN_NDOF`` coordinates on when the system has
+        ``constant_stiffness``, else 'direct'; it switches to 'direct' for the rest of the
+        run after a PCG solve that needed more than ``AUTO_SWITCH_ITERATIONS`` (40)
+        iterations or failed (a poor preconditioner).  See ``docs/dynamics.md``.
+    pcg_rtol : float in (0, 1)
+        PCG stops at ``|r| <= pcg_rtol |b|`` (default ``PCG_RTOL`` = 1e-10: the increments
+        are then exact to far below the Newton tolerance, so the iterations and the
+        trajectory are those of the direct solve).
+    pcg_maxiter : int
+        PCG iterations per solve before the fall-back to the direct factorisation.
 
     Examples
     --------
@@ -152,7 +172,15 @@ class GeneralizedAlpha(Integrator):
 
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
                  start: str = "perturbed", eliminate_fixed: bool = True,
-                 compiled: bool | str = "auto", **options):
+                 compiled: bool | str = "auto", sparse_solve: str = "auto",
+                 pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER, **options):
+        if sparse_solve != "auto":
+            check_method(sparse_solve, pcg_rtol, pcg_maxiter)
+        else:
+            check_method("direct", pcg_rtol, pcg_maxiter)
+        self.sparse_solve_option = sparse_solve
+        self.pcg_rtol, self.pcg_maxiter = float(pcg_rtol), int(pcg_maxiter)
+        self.sparse_solve = "direct"
         self.eliminate_fixed = bool(eliminate_fixed)
         self._sparse_solver = None   # SparseIterationSolver: patterns + symbolic analysis
         self.rho_inf = float(rho_inf)
@@ -169,6 +197,7 @@ class GeneralizedAlpha(Integrator):
         self._crt = None          # compiled runtime (ancflex.integrate._compiled)
         self._pending_failure = None
         super().__init__(system, t0, t_bound, h, **options)
+        self._setup_sparse_solve(system, sparse_solve)
         self.compiled_reason = ""
         if compiled is not False:
             from . import _compiled_hooks
@@ -182,10 +211,31 @@ class GeneralizedAlpha(Integrator):
                 "error from 5e-4 to 2 within 4 s).  Use rho_inf <= 0.99 for long runs.", AncflexWarning,
                 stacklevel=2)
 
+    def _setup_sparse_solve(self, system, option: str) -> None:
+        """Resolve ``sparse_solve`` and keep the constant matrices of the preconditioner."""
+        self._Kc = self._Dc = None
+        self._pcg_auto = False
+        if not (self.linear_solver == "sparse" and self.eliminate_fixed):
+            return
+        kc = getattr(system, "constant_stiffness", None)
+        self._pcg_auto = option == "auto"
+        if option == "auto":
+            option = "pcg" if (callable(kc) and self.ndof >= PCG_AUTO_MIN_NDOF) else "direct"
+        if option == "pcg":
+            if not callable(kc):
+                raise InputError("sparse_solve='pcg' needs a system with constant_stiffness() "
+                                 "(the preconditioner is its constant part); use 'direct'")
+            self._Kc = sp.csr_matrix(kc())
+            dm = getattr(system, "damping_matrix", None)
+            D = dm() if callable(dm) else None
+            self._Dc = sp.csr_matrix(D) if D is not None else None
+        self.sparse_solve = option
+
     def method_metadata(self) -> dict:
         return dict(rho_inf=self.rho_inf, alpha_m=self.alpha_m, alpha_f=self.alpha_f,
                     beta=self.beta, gamma=self.gamma, start=self.start, newton=self.newton,
-                    rtol=self.rtol, atol=self.atol, linear_solver=self.linear_solver)
+                    rtol=self.rtol, atol=self.atol, linear_solver=self.linear_solver,
+                    sparse_solve=self.sparse_solve)
 
     # ------------------------------------------------------------------ start / restart
     def _start_state(self, t, q, v, perturbed: bool | None = None) -> State:
@@ -297,8 +347,15 @@ class GeneralizedAlpha(Integrator):
             if Kl is not None:
                 terms.append((Kl, s))
             if self._sparse_solver is None:
-                self._sparse_solver = SparseIterationSolver()
-            lin = self._sparse_solver.factor(terms, Cq)
+                self._sparse_solver = SparseIterationSolver(
+                    method=self.sparse_solve, pcg_rtol=self.pcg_rtol, pcg_maxiter=self.pcg_maxiter,
+                    auto_switch=self._pcg_auto)
+            constant = None
+            if self.sparse_solve == "pcg":   # the preconditioner: M + s K_c + s gv D_c
+                constant = [(self.M, 1.0), (self._Kc, s)]
+                if self._Dc is not None:
+                    constant.append((self._Dc, s * gv))
+            lin = self._sparse_solver.factor(terms, Cq, constant)
             diagA = np.abs(lin.diagonal())
         else:
             conv = sp.csr_matrix if sparse else to_dense
@@ -428,6 +485,12 @@ class GeneralizedAlpha(Integrator):
     def stats(self) -> dict:
         out = super().stats
         out["compiled"] = self._crt is not None and self._crt.active
+        ss = self._sparse_solver
+        if ss is not None and (ss.method == "pcg" or ss.switched_to_direct):
+            out.update(n_pcg_solves=ss.n_pcg_solves, n_pcg_iterations=ss.n_pcg_iterations,
+                       n_preconditioner_factorizations=ss.n_preconditioner_factorizations,
+                       n_pcg_fallbacks=ss.n_pcg_fallbacks,
+                       pcg_switched_to_direct=ss.switched_to_direct)
         return out
 
     def _same_key(self, key) -> bool:

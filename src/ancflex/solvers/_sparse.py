@@ -32,6 +32,21 @@ steps (the sparsity patterns), and per factorisation does only numerical work:
   positive definite (a Cholesky failure), a non-symmetric one, one with general constraint
   rows or a machine without cvxopt uses SuperLU (``scipy.sparse.linalg.splu``).
 
+* **Preconditioned conjugate gradients on a constant preconditioner** (``method='pcg'``).
+  The caller may pass the *constant* part of ``A`` (``constant=[(M, 1), (K_c, s), (D, s
+  gamma/(beta h))]``: mass, constant bending stiffness, Rayleigh damping).  It is factorised
+  by CHOLMOD once per set of coefficients (once per step size) and fixed set, and every
+  solve with the current ``A_ff`` is done by PCG preconditioned with it, so no factorisation
+  happens per Newton iteration: the cost is a few sparse products and triangular solves,
+  about linear in the size.  For the plate, ``A = P + s K_membrane`` with ``P = M + s K_c``,
+  and the eigenvalues of ``P^-1 A`` lie in ``[1, 1 + c^2 h / (4 sqrt(kappa))]`` (``c`` the
+  membrane wave speed, ``kappa = D / (rho t)``: at high wave numbers bending dominates),
+  independent of the mesh; measured on the falling plate 1.3 at the release and 2.4 when it
+  is stretched (``benchmarks/bench_sparse_solvers.py --pcg``).  PCG stops at ``|r| <=
+  pcg_rtol |b|``; when it does not converge in ``pcg_maxiter`` iterations, meets a
+  non-positive curvature or the preconditioner is not positive definite, that solve (and
+  the rest of this factor's) falls back to the direct factorisation of ``A_ff`` above.
+
 The backend was chosen by measurement (``benchmarks/bench_sparse_solvers.py``): on the
 falling plate's iteration matrix CHOLMOD's numerical factorisation is 3-6x faster than
 SuperLU (16 x 16 ... 32 x 32 plates), QDLDL and cholespy (no numeric-only refactorisation)
@@ -51,6 +66,27 @@ SYMMETRY_RTOL = 1e-12
 #: Symmetric backends tried in this order (the first importable one is used); ``superlu``
 #: is always available.
 SYMMETRIC_BACKENDS = ("cholmod", "superlu")
+#: Solve methods of :class:`SparseIterationSolver`
+METHODS = ("direct", "pcg")
+#: Default PCG tolerance (relative residual) and iteration limit
+PCG_RTOL = 1e-10
+PCG_MAXITER = 100
+#: With ``auto_switch``, a PCG solve needing more iterations than this (a poor preconditioner,
+#: e.g. a stiff membrane or axial part at a large step) switches the solver to 'direct'
+AUTO_SWITCH_ITERATIONS = 40
+
+
+def check_method(method: str, pcg_rtol: float, pcg_maxiter: int, where: str = "") -> None:
+    """Raise ``InputError`` naming the bad option."""
+    from ..errors import InputError
+    pre = f"{where}: " if where else ""
+    if method not in METHODS:
+        raise InputError(f"{pre}sparse_solve must be one of {METHODS} (or 'auto' where "
+                         f"allowed), got {method!r}")
+    if not (isinstance(pcg_rtol, (int, float)) and 0.0 < float(pcg_rtol) < 1.0):
+        raise InputError(f"{pre}pcg_rtol must be a number in (0, 1), got {pcg_rtol!r}")
+    if not (isinstance(pcg_maxiter, (int, np.integer)) and int(pcg_maxiter) >= 1):
+        raise InputError(f"{pre}pcg_maxiter must be an integer >= 1, got {pcg_maxiter!r}")
 
 
 def _cholmod():
@@ -211,6 +247,62 @@ class _Elimination:
         return sp.csc_matrix((data[self.ff_pos], self.ff_rows, self.ff_colptr), shape=(nf, nf))
 
 
+class _KronFactor:
+    """CHOLMOD factor of a constant part ``S = s (x) I_d`` (mass, bending stiffness and
+    Rayleigh damping of the ANCF elements act alike on the ``d`` components): the scalar
+    matrix ``s`` is factorised (``d`` times smaller, ``d^2`` times cheaper) and a solve is
+    one solve with ``d`` right-hand sides.  Used when the fixed coordinates are whole
+    scalars (all ``d`` components, as a pin of ``r`` fixes them)."""
+
+    backend = "cholmod"
+
+    @classmethod
+    def build(cls, constant, E: _Elimination, d: int = 3):
+        n = E.free.size + E.fixed.size
+        if n % d or (E.fixed.size and (E.fixed.size % d or np.any(
+                E.fixed.reshape(-1, d) != E.fixed.reshape(-1, d)[:, :1] + np.arange(d)))):
+            return None
+        if symmetric_backend() != "cholmod":
+            return None
+        S = None
+        for A, c in constant:
+            S = c * sp.csr_matrix(A) if S is None else S + c * sp.csr_matrix(A)
+        S = sp.csr_matrix(S)
+        S.sum_duplicates()
+        coo = S.tocoo()
+        if np.any(coo.row % d != coo.col % d):
+            return None
+        s = sp.csr_matrix(S[0::d, 0::d])
+        for k in range(1, d):
+            Sk = sp.csr_matrix(S[k::d, k::d])
+            if (Sk.nnz != s.nnz or not np.array_equal(Sk.indptr, s.indptr)
+                    or not np.array_equal(Sk.indices, s.indices)
+                    or not np.array_equal(Sk.data, s.data)):
+                return None
+        fixed_s = E.fixed[::d] // d
+        free_s = np.setdiff1d(np.arange(n // d), fixed_s)
+        self = cls()
+        self.d = d
+        self.free = E.free
+        sf = sp.tril(s[free_s][:, free_s], format="coo")
+        cvxopt, chm = _cholmod()
+        A = cvxopt.spmatrix(sf.data, sf.row.astype(np.int64), sf.col.astype(np.int64),
+                            (free_s.size, free_s.size))
+        try:
+            self._F = chm.symbolic(A, uplo="L")
+            chm.numeric(A, self._F)
+        except ArithmeticError:
+            return None
+        self._cvx, self._chm = cvxopt, chm
+        self.nnz_factor = None
+        return self
+
+    def _solve_ff(self, b: np.ndarray) -> np.ndarray:
+        B = self._cvx.matrix(np.asfortranarray(b.reshape(-1, self.d)))
+        self._chm.solve(self._F, B)
+        return np.asarray(B).reshape(-1)
+
+
 class SparseIterationSolver:
     """Builds and factorises ``[[sum c_k A_k, C_q^T], [C_q, 0]]`` with the caching above.
 
@@ -220,14 +312,54 @@ class SparseIterationSolver:
     does not change).
     """
 
-    def __init__(self, what: str = "iteration matrix"):
+    def __init__(self, what: str = "iteration matrix", *, method: str = "direct",
+                 pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
+                 auto_switch: bool = False):
+        check_method(method, pcg_rtol, pcg_maxiter)
         self.what = what
+        self.method = method
+        #: switch to 'direct' for good after a PCG solve needed more than
+        #: AUTO_SWITCH_ITERATIONS iterations or failed (``sparse_solve='auto'``)
+        self.auto_switch = bool(auto_switch)
+        self.switched_to_direct = False
+        self.pcg_rtol = float(pcg_rtol)
+        self.pcg_maxiter = int(pcg_maxiter)
         self._pattern: _Pattern | None = None
         self.backend_used: str | None = None   # last factorisation's backend (for tests, stats)
+        self._pre: dict = {}                   # (coefficients, fixed set) -> factor of the constant part
+        self._pre_solver: SparseIterationSolver | None = None
+        #: counters: PCG solves and iterations, preconditioner factorisations, solves that
+        #: fell back to a direct factorisation
+        self.n_pcg_solves = 0
+        self.n_pcg_iterations = 0
+        self.n_preconditioner_factorizations = 0
+        self.n_pcg_fallbacks = 0
 
-    def factor(self, terms, Cq) -> EliminatedFactor:
+    def preconditioner(self, constant, Cq, E: _Elimination):
+        """The CHOLMOD factor of the constant part (cached per coefficients and fixed set),
+        or ``None`` when it is not positive definite or its free set differs."""
+        # (coefficients to 10 digits: a last step shortened by round-off re-uses the factor)
+        key = (tuple(float(f"{c:.10e}") for _, c in constant), E.fixed.tobytes())
+        pre = self._pre.get(key)
+        if pre is None:
+            if len(self._pre) > 8:         # step sizes come and go: keep a few
+                self._pre.clear()
+            self.n_preconditioner_factorizations += 1
+            pre = _KronFactor.build(constant, E)
+            if pre is None:
+                if self._pre_solver is None:
+                    self._pre_solver = SparseIterationSolver(f"constant part of the {self.what}")
+                f = self._pre_solver.factor(constant, Cq)
+                if (f.backend == "cholmod" and f.E.free.size == E.free.size
+                        and np.array_equal(f.E.free, E.free)):
+                    pre = f
+            self._pre[key] = pre if pre is not None else False
+        return pre or None
+
+    def factor(self, terms, Cq, constant=None) -> EliminatedFactor:
         """``terms``: list of ``(sparse matrix, coefficient)``; ``Cq``: constraint Jacobian
-        (sparse or ``None``)."""
+        (sparse or ``None``); ``constant``: the constant part of the sum as such a list
+        (the PCG preconditioner; used with ``method='pcg'``)."""
         mats, coefs = [], []
         n = None
         for A, c in terms:
@@ -242,17 +374,19 @@ class SparseIterationSolver:
         if P is None or P.n != n or not P.matches(mats):
             P = self._pattern = _Pattern(mats, n)
         data = P.sum(mats, coefs)
-        return EliminatedFactor(self, P, data, Cq)
+        return EliminatedFactor(self, P, data, Cq,
+                                constant if self.method == "pcg" else None)
 
 
 class EliminatedFactor:
     """One factorisation (see :class:`SparseIterationSolver`)."""
 
-    def __init__(self, owner: SparseIterationSolver, P: _Pattern, data: np.ndarray, Cq):
+    def __init__(self, owner: SparseIterationSolver, P: _Pattern, data: np.ndarray, Cq,
+                 constant=None):
+        self.owner = owner
         self.n = n = P.n
         self.data = data
         self.P = P
-        what = owner.what
         if Cq is None or Cq.shape[0] == 0:
             m = 0
             Cq = sp.csr_matrix((0, n))
@@ -288,6 +422,20 @@ class EliminatedFactor:
         nf = E.free.size
         self.backend = None
         symmetric = G is None and P.struct_symmetric and self._is_symmetric(data)
+        if symmetric and constant and nf > 0 and symmetric_backend() == "cholmod":
+            pre = owner.preconditioner(constant, Cq, E)     # _KronFactor or EliminatedFactor
+            if pre is not None:
+                self._pre = pre
+                self._A = P.csr(data)
+                self.backend = "pcg"
+                owner.backend_used = self.backend
+                return
+        self._factor_direct(data, symmetric)
+
+    def _factor_direct(self, data, symmetric: bool) -> None:
+        E, G, P = self.E, self.G, self.P
+        nf = E.free.size
+        self.backend = None
         if symmetric and symmetric_backend() == "cholmod" and nf > 0:
             self._factor_cholmod(data)
         if self.backend is None:
@@ -296,9 +444,9 @@ class EliminatedFactor:
                 S = sp.bmat([[Aff, self.G_f.T], [self.G_f, None]], format="csc")
             else:
                 S = Aff
-            self._lu = _splu(S, what) if S.shape[0] else None
+            self._lu = _splu(S, self.owner.what) if S.shape[0] else None
             self.backend = "superlu"
-        owner.backend_used = self.backend
+        self.owner.backend_used = self.backend
 
     def _is_symmetric(self, data) -> bool:
         """``max |A_ij - A_ji| <= SYMMETRY_RTOL max |A|`` over the strict lower triangle
@@ -342,7 +490,58 @@ class EliminatedFactor:
         pos = self.P.diag_pos
         return np.where(pos >= 0, self.data[np.maximum(pos, 0)], 0.0)
 
+    def _pcg(self, b: np.ndarray) -> np.ndarray | None:
+        """PCG on ``A_ff x = b`` preconditioned by the constant part; ``None`` when it fails
+        (no convergence in ``pcg_maxiter`` iterations, non-positive curvature, non-finite)."""
+        own = self.owner
+        E = self.E
+        free = E.free
+        full = np.zeros(self.n)
+        A, pre = self._A, self._pre
+        bnorm = float(np.linalg.norm(b))
+        x = np.zeros_like(b)
+        if bnorm == 0.0:
+            return x
+        tol = own.pcg_rtol * bnorm
+        r = b.copy()
+        z = pre._solve_ff(r)
+        p = z.copy()
+        rz = float(r @ z)
+        own.n_pcg_solves += 1
+        for it in range(own.pcg_maxiter):
+            full[free] = p
+            Ap = (A @ full)[free]
+            pAp = float(p @ Ap)
+            if not (pAp > 0.0 and rz > 0.0):
+                return None
+            alpha = rz / pAp
+            x += alpha * p
+            r -= alpha * Ap
+            own.n_pcg_iterations += 1
+            rn = float(np.linalg.norm(r))
+            if not np.isfinite(rn):
+                return None
+            if rn <= tol:
+                if own.auto_switch and it + 1 > AUTO_SWITCH_ITERATIONS:
+                    own.method, own.switched_to_direct = "direct", True
+                return x
+            z = pre._solve_ff(r)
+            rz_new = float(r @ z)
+            p *= rz_new / rz
+            p += z
+            rz = rz_new
+        return None
+
     def _solve_ff(self, b: np.ndarray) -> np.ndarray:
+        if self.backend == "pcg":
+            x = self._pcg(b)
+            if x is not None:
+                return x
+            # PCG failed: this factor solves directly from now on
+            self.owner.n_pcg_fallbacks += 1
+            if self.owner.auto_switch:
+                self.owner.method, self.owner.switched_to_direct = "direct", True
+            self._factor_direct(self.data, True)
         if self.backend == "cholmod":
             B = self._cvx.matrix(b)
             self._chm.solve(self._F, B)
