@@ -16,7 +16,20 @@ re-uses the elimination tree) and, when importable, MKL Pardiso (``pypardiso``; 
 without re-analysing when the pattern is unchanged).  The ratio column is the per-iteration
 cost (``numeric + solve``) of SuperLU on the saddle system over each backend's.
 
-    python benchmarks/bench_sparse_solvers.py [--sizes 16 32 64] [--repeat 3]
+Two more studies:
+
+* ``--pcg``: conjugate gradients on ``A`` preconditioned by the CHOLMOD factor of its
+  constant part ``P = M + s K_c`` (what ``sparse_solve='pcg'`` does: the scalar matrix of
+  ``P = p (x) I_3`` factorised once, one solve with 3 right-hand sides per iteration):
+  factor time, iterations to ``|r| <= 1e-10 |b|``, time per solve against CHOLMOD on ``A``;
+* ``--orderings``: fill ``nnz(L)``, numeric factorisation and solve time of CHOLMOD with its
+  AMD ordering against user permutations (``cvxopt.cholmod.symbolic(A, p=perm)`` with
+  ``options['nmethods'] = 1``; the cvxopt build has no METIS): a geometric nested
+  dissection (recursive coordinate bisection of the node positions, separator = the nodes
+  of one half next to the other), a graph nested dissection by level sets (no coordinates)
+  and reverse Cuthill-McKee, on the scalar matrix ``p`` and on ``A``.
+
+    python benchmarks/bench_sparse_solvers.py [--sizes 16 32 64] [--repeat 3] [--pcg] [--orderings]
 """
 from __future__ import annotations
 
@@ -140,13 +153,173 @@ def backends():
     return out
 
 
+def cpu_best(fn, repeat):
+    out, tb = None, np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        out = fn()
+        tb = min(tb, time.process_time() - t0)
+    return tb, out
+
+
+def rcb_order(G: sp.csr_matrix, X: np.ndarray, leaf: int = 32) -> np.ndarray:
+    """Geometric nested dissection: split at the median of the longer extent of the
+    positions ``X`` (one row per unknown); the separator is the unknowns of the lower half
+    coupled to the upper half; parts first, separators last."""
+    G = sp.csr_matrix((np.ones(G.nnz), G.indices, G.indptr), shape=G.shape)
+    out = []
+
+    def rec(V):
+        if V.size <= leaf:
+            out.append(V)
+            return
+        x = X[V]
+        ax = int(np.argmax(x.max(0) - x.min(0)))
+        lo = x[:, ax] <= np.median(x[:, ax])
+        if lo.all() or not lo.any():
+            out.append(V)
+            return
+        hi = np.zeros(G.shape[0])
+        hi[V[~lo]] = 1.0
+        touch = (G[V[lo]] @ hi) > 0
+        rec(V[lo][~touch])
+        rec(V[~lo])
+        out.append(V[lo][touch])
+    rec(np.arange(G.shape[0]))
+    return np.concatenate(out)
+
+
+def levelset_order(G: sp.csr_matrix, leaf: int = 64) -> np.ndarray:
+    """Graph nested dissection without coordinates: the middle level of a breadth-first level
+    structure from a pseudo-peripheral node is the separator."""
+    from scipy.sparse import csgraph
+    G = sp.csr_matrix((np.ones(G.nnz), G.indices, G.indptr), shape=G.shape)
+    out = []
+
+    def rec(V):
+        if V.size <= leaf:
+            out.append(V)
+            return
+        sub = G[V][:, V]
+        nc, lab = csgraph.connected_components(sub, directed=False)
+        if nc > 1:
+            for c in range(nc):
+                rec(V[lab == c])
+            return
+        src = 0
+        for _ in range(2):
+            src = int(np.argmax(csgraph.shortest_path(sub, unweighted=True, indices=src)))
+        d = csgraph.shortest_path(sub, unweighted=True, indices=src).astype(int)
+        mid = int(np.searchsorted(np.cumsum(np.bincount(d)), V.size / 2))
+        if mid == 0 or mid >= d.max():
+            out.append(V)
+            return
+        rec(V[d < mid])
+        rec(V[d > mid])
+        out.append(V[d == mid])
+    rec(np.arange(G.shape[0]))
+    return np.concatenate(out)
+
+
+def orderings(sizes, repeat) -> None:
+    import cvxopt
+    import cvxopt.cholmod as chm
+    from scipy.sparse import csgraph
+    print("\nCHOLMOD orderings (CPU ms, best of --repeat): AMD (CHOLMOD's default) against user "
+          "permutations")
+    print(f"{'mesh':>7} {'matrix':>10} {'n':>6} {'ordering':>24} {'order ms':>9} {'nnz(L)':>10} "
+          f"{'numeric':>8} {'solve':>7} {'residual':>9}")
+    for n in sizes:
+        m = falling_plate(n)
+        q, v = m.initial_state()
+        s = 0.25 * 1e-3**2
+        node = np.repeat(np.arange(m.nscalar // 4), 4)
+        Xs = m.q_ref.reshape(-1, 3)[node * 4][:, :2]        # each scalar at its node
+        p = (sp.csr_matrix(m.m_scalar) + s * sp.csr_matrix(m.k_scalar)).tocsr()[1:][:, 1:]
+        K, _ = m.force_jacobians(0.0, q, v)
+        A = (sp.csr_matrix(m.mass()) + s * sp.csr_matrix(K)).tocsr()[3:][:, 3:]
+        for label, B, X, nrhs in (("scalar p", p, Xs[1:], 3), ("A", A, np.repeat(Xs, 3, 0)[3:], 1)):
+            B = sp.csr_matrix(B)
+            L = sp.tril(B, format="coo")
+            Bc = cvxopt.spmatrix(L.data, L.row.astype(int), L.col.astype(int), B.shape)
+            rhs = np.random.default_rng(0).standard_normal((B.shape[0], nrhs))
+            for name in ("AMD", "geometric ND (RCB)", "level-set ND", "reverse Cuthill-McKee"):
+                t0 = time.process_time()
+                perm = None
+                if name.startswith("geometric"):
+                    perm = rcb_order(B, X, leaf=32 * nrhs if nrhs > 1 else 96)
+                elif name.startswith("level"):
+                    perm = levelset_order(B)
+                elif name.startswith("reverse"):
+                    perm = csgraph.reverse_cuthill_mckee(B, symmetric_mode=True)
+                to = time.process_time() - t0
+                if perm is None:
+                    chm.options.pop("nmethods", None)
+                    F = chm.symbolic(Bc, uplo="L")
+                else:
+                    assert np.array_equal(np.sort(perm), np.arange(B.shape[0]))
+                    chm.options["nmethods"] = 1          # use the permutation as given
+                    F = chm.symbolic(Bc, p=cvxopt.matrix(perm.astype(int)), uplo="L")
+                chm.options.pop("nmethods", None)
+                tn, _ = cpu_best(lambda: chm.numeric(Bc, F), repeat)
+
+                def solve():
+                    Xm = cvxopt.matrix(np.asfortranarray(rhs))
+                    chm.solve(F, Xm)
+                    return np.array(Xm)
+                ts, x = cpu_best(solve, repeat)
+                res = np.linalg.norm(B @ x - rhs) / np.linalg.norm(rhs)
+                nnzL = len(chm.getfactor(F).V)        # (converts F: timed before)
+                print(f"{n:>3} x {n:<3} {label:>10} {B.shape[0]:6d} {name:>24} {1e3 * to:9.1f} "
+                      f"{nnzL:10d} {1e3 * tn:8.2f} {1e3 * ts:7.2f} {res:9.1e}", flush=True)
+
+
+def pcg_study(sizes, repeat) -> None:
+    from ancflex.solvers._sparse import SparseIterationSolver
+    print("\nPCG preconditioned by the constant part (CPU ms; iterations to |r| <= 1e-10 |b|)")
+    print(f"{'mesh':>7} {'n':>6} {'P factor':>9} {'PCG its':>8} {'PCG solve':>10} {'per it':>7} "
+          f"{'CHOLMOD A numeric+solve':>24}")
+    for n in sizes:
+        m = falling_plate(n)
+        q, v = m.initial_state()
+        K, _ = m.force_jacobians(0.0, q, v)
+        s = 0.25 * 1e-3**2
+        M, Kc = sp.csr_matrix(m.mass()), sp.csr_matrix(m.constant_stiffness())
+        Cq = m.constraint_jacobian(0.0, q)
+        terms = [(M, 1.0), (sp.csr_matrix(K), s)]
+        pcg = SparseIterationSolver(method="pcg")
+        tp, lin = cpu_best(lambda: SparseIterationSolver(method="pcg").factor(
+            terms, Cq, [(M, 1.0), (Kc, s)]), 1)
+        lin = pcg.factor(terms, Cq, [(M, 1.0), (Kc, s)])
+        b = np.random.default_rng(0).standard_normal(m.ndof + Cq.shape[0])
+        b[m.ndof:] = 0.0
+        n0 = pcg.n_pcg_iterations
+        lin.solve(b)
+        its = pcg.n_pcg_iterations - n0
+        tsol, _ = cpu_best(lambda: lin.solve(b), repeat)
+        direct = SparseIterationSolver(method="direct")
+        direct.factor(terms, Cq)
+        td, dl = cpu_best(lambda: direct.factor(terms, Cq), repeat)
+        tds, _ = cpu_best(lambda: dl.solve(b), repeat)
+        print(f"{n:>3} x {n:<3} {m.ndof:6d} {1e3 * tp:9.1f} {its:8d} {1e3 * tsol:10.2f} "
+              f"{1e3 * tsol / its:7.2f} {1e3 * (td + tds):24.2f}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[8, 16, 32])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--pcg", action="store_true", help="only the PCG study")
+    ap.add_argument("--orderings", action="store_true", help="only the ordering study")
     args = ap.parse_args()
     bk = backends()                  # import first: threadpoolctl limits the loaded libraries
     threadpool_limits(1)
+    if args.pcg or args.orderings:
+        if args.pcg:
+            pcg_study(args.sizes, args.repeat)
+        if args.orderings:
+            orderings(args.sizes, args.repeat)
+        return
     rng = np.random.default_rng(0)
     print("times in ms; ratio = SuperLU saddle (numeric + solve) / backend (numeric + solve)")
     print(f"{'mesh':>7} {'n':>6} {'backend':>30} {'analyse':>9} {'numeric':>9} {'solve':>7} "

@@ -110,7 +110,19 @@ def test_non_symmetric_matrix_is_not_solved_by_pcg():
 @pytest.mark.parametrize("bad, name", [(dict(sparse_solve="cg"), "sparse_solve"),
                                        (dict(sparse_solve="pcg", pcg_rtol=0.0), "pcg_rtol"),
                                        (dict(pcg_rtol=2.0), "pcg_rtol"),
-                                       (dict(sparse_solve="pcg", pcg_maxiter=0), "pcg_maxiter")])
+                                       (dict(sparse_solve="pcg", pcg_maxiter=0), "pcg_maxiter"),
+                                       (dict(pcg_wtol=-1.0), "pcg_wtol")])
 def test_bad_options_are_named(bad, name):
     with pytest.raises(InputError, match=name):
         GeneralizedAlpha(plate()[0], 0.0, 1.0, 1e-3, linear_solver="sparse", **bad)
+
+
+def test_weighted_stop_saves_iterations_not_accuracy():
+    """The weighted stop (the last PCG update below pcg_wtol in the Newton test's weights)
+    takes fewer PCG iterations than the residual test alone, with the same Newton iterations
+    and trajectory to 1e-10."""
+    a = run(plate()[0], sparse_solve="pcg", pcg_wtol=0.0)
+    b = run(plate()[0], sparse_solve="pcg")
+    assert_same(a, b)
+    assert a.stats["n_newton"] == b.stats["n_newton"]
+    assert b.stats["n_pcg_iterations"] < a.stats["n_pcg_iterations"]

@@ -89,7 +89,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import AncflexWarning, InputError
-from ..solvers._sparse import PCG_MAXITER, PCG_RTOL, SparseIterationSolver, check_method
+from ..solvers._sparse import PCG_MAXITER, PCG_RTOL, PCG_WTOL, SparseIterationSolver, check_method
 from . import newton as _nw
 from .base import Integrator, State
 from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weighted_max_norm
@@ -153,10 +153,13 @@ class GeneralizedAlpha(Integrator):
         ``constant_stiffness``, else 'direct'; it switches to 'direct' for the rest of the
         run after a PCG solve that needed more than ``AUTO_SWITCH_ITERATIONS`` (40)
         iterations or failed (a poor preconditioner).  See ``docs/dynamics.md``.
-    pcg_rtol : float in (0, 1)
-        PCG stops at ``|r| <= pcg_rtol |b|`` (default ``PCG_RTOL`` = 1e-10: the increments
-        are then exact to far below the Newton tolerance, so the iterations and the
-        trajectory are those of the direct solve).
+    pcg_rtol, pcg_wtol : float
+        PCG stops at ``|r| <= pcg_rtol |b|`` (default ``PCG_RTOL`` = 1e-10), or when its
+        last update of the increment, weighted like the Newton test (``1 / (atol + rtol
+        |q|)``), is ``<= pcg_wtol`` (default ``PCG_WTOL`` = 1e-3; 0 turns it off): the error
+        left in the increment is then about a thousandth of the Newton tolerance, so the
+        Newton iterations and the trajectory are those of the direct solve to well within
+        the tolerance.
     pcg_maxiter : int
         PCG iterations per solve before the fall-back to the direct factorisation.
 
@@ -173,13 +176,13 @@ class GeneralizedAlpha(Integrator):
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
                  start: str = "perturbed", eliminate_fixed: bool = True,
                  compiled: bool | str = "auto", sparse_solve: str = "auto",
-                 pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER, **options):
-        if sparse_solve != "auto":
-            check_method(sparse_solve, pcg_rtol, pcg_maxiter)
-        else:
-            check_method("direct", pcg_rtol, pcg_maxiter)
+                 pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
+                 pcg_wtol: float = PCG_WTOL, **options):
+        check_method("direct" if sparse_solve == "auto" else sparse_solve, pcg_rtol, pcg_maxiter,
+                     pcg_wtol=pcg_wtol)
         self.sparse_solve_option = sparse_solve
         self.pcg_rtol, self.pcg_maxiter = float(pcg_rtol), int(pcg_maxiter)
+        self.pcg_wtol = float(pcg_wtol)
         self.sparse_solve = "direct"
         self.eliminate_fixed = bool(eliminate_fixed)
         self._sparse_solver = None   # SparseIterationSolver: patterns + symbolic analysis
@@ -349,7 +352,7 @@ class GeneralizedAlpha(Integrator):
             if self._sparse_solver is None:
                 self._sparse_solver = SparseIterationSolver(
                     method=self.sparse_solve, pcg_rtol=self.pcg_rtol, pcg_maxiter=self.pcg_maxiter,
-                    auto_switch=self._pcg_auto)
+                    auto_switch=self._pcg_auto, pcg_wtol=self.pcg_wtol)
             constant = None
             if self.sparse_solve == "pcg":   # the preconditioner: M + s K_c + s gv D_c
                 constant = [(self.M, 1.0), (self._Kc, s)]
@@ -447,7 +450,10 @@ class GeneralizedAlpha(Integrator):
                 self._build(t1, q, v, lam, Cq, s, gv)
                 self._lin_key = key
             self.n_newton += 1
-            x = self._lin.solve(np.concatenate([-s * r, -c]))
+            if self.sparse_solve == "pcg" and self.linear_solver == "sparse":
+                x = self._lin.solve(np.concatenate([-s * r, -c]), w)   # weighted PCG stop
+            else:
+                x = self._lin.solve(np.concatenate([-s * r, -c]))
             dq = x[:n]
             if not np.all(np.isfinite(x)):
                 raise NewtonFailure(f"non-finite Newton increment at t={t1:.9g} (h={h:.3g})",

@@ -71,12 +71,17 @@ METHODS = ("direct", "pcg")
 #: Default PCG tolerance (relative residual) and iteration limit
 PCG_RTOL = 1e-10
 PCG_MAXITER = 100
+#: Default weighted stop of PCG: the last update of the increment, weighted like the Newton
+#: test (``w = 1 / (atol + rtol |q|)``), is below this (the error left is then about as small:
+#: a thousandth of the Newton tolerance)
+PCG_WTOL = 1e-3
 #: With ``auto_switch``, a PCG solve needing more iterations than this (a poor preconditioner,
 #: e.g. a stiff membrane or axial part at a large step) switches the solver to 'direct'
 AUTO_SWITCH_ITERATIONS = 40
 
 
-def check_method(method: str, pcg_rtol: float, pcg_maxiter: int, where: str = "") -> None:
+def check_method(method: str, pcg_rtol: float, pcg_maxiter: int, where: str = "",
+                 pcg_wtol: float = PCG_WTOL) -> None:
     """Raise ``InputError`` naming the bad option."""
     from ..errors import InputError
     pre = f"{where}: " if where else ""
@@ -87,6 +92,35 @@ def check_method(method: str, pcg_rtol: float, pcg_maxiter: int, where: str = ""
         raise InputError(f"{pre}pcg_rtol must be a number in (0, 1), got {pcg_rtol!r}")
     if not (isinstance(pcg_maxiter, (int, np.integer)) and int(pcg_maxiter) >= 1):
         raise InputError(f"{pre}pcg_maxiter must be an integer >= 1, got {pcg_maxiter!r}")
+    if not (isinstance(pcg_wtol, (int, float)) and 0.0 <= float(pcg_wtol) < 1.0):
+        raise InputError(f"{pre}pcg_wtol must be a number in [0, 1) (0: off), got {pcg_wtol!r}")
+
+
+try:
+    from numba import njit
+
+    @njit(cache=True)
+    def _asymmetry(data, lower, mirror, diag):
+        """``(max |A_ij - A_ji|, max |A|)`` over the strict lower triangle and the diagonal
+        (NaN propagates: a NaN entry makes the test fail)."""
+        dmax = 0.0
+        amax = 0.0
+        for k in range(lower.size):
+            a = data[lower[k]]
+            d = abs(a - data[mirror[k]])
+            if d != d:
+                return np.inf, amax
+            if d > dmax:
+                dmax = d
+            if abs(a) > amax:
+                amax = abs(a)
+        for k in range(diag.size):
+            a = abs(data[diag[k]])
+            if a > amax:
+                amax = a
+        return dmax, amax
+except ImportError:  # pragma: no cover - numba is a dependency; numpy fallback
+    _asymmetry = None
 
 
 def _cholmod():
@@ -173,6 +207,8 @@ class _Pattern:
         if len(mats) != len(self.term_patterns):
             return False
         for A, (ip, ix) in zip(mats, self.term_patterns):
+            if A.indices is ix and A.indptr is ip:
+                continue
             if not (A.indptr.size == ip.size and A.indices.size == ix.size
                     and np.array_equal(A.indptr, ip) and np.array_equal(A.indices, ix)):
                 return False
@@ -314,8 +350,9 @@ class SparseIterationSolver:
 
     def __init__(self, what: str = "iteration matrix", *, method: str = "direct",
                  pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
-                 auto_switch: bool = False):
-        check_method(method, pcg_rtol, pcg_maxiter)
+                 auto_switch: bool = False, pcg_wtol: float = PCG_WTOL):
+        check_method(method, pcg_rtol, pcg_maxiter, pcg_wtol=pcg_wtol)
+        self.pcg_wtol = float(pcg_wtol)
         self.what = what
         self.method = method
         #: switch to 'direct' for good after a PCG solve needed more than
@@ -363,16 +400,22 @@ class SparseIterationSolver:
         mats, coefs = [], []
         n = None
         for A, c in terms:
-            A = sp.csr_matrix(A)
-            if not A.has_canonical_format:
-                A = A.copy()
-                A.sum_duplicates()
+            if not (sp.issparse(A) and A.format == "csr"):
+                A = sp.csr_matrix(A)
             mats.append(A)
             coefs.append(float(c))
             n = A.shape[0]
         P = self._pattern
+        # the patterns of the cached union pattern (canonical when it was built): no
+        # canonical-format check (O(nnz), not cached on a new matrix object)
         if P is None or P.n != n or not P.matches(mats):
-            P = self._pattern = _Pattern(mats, n)
+            for k, A in enumerate(mats):
+                if not A.has_canonical_format:
+                    A = A.copy()
+                    A.sum_duplicates()
+                    mats[k] = A
+            if P is None or P.n != n or not P.matches(mats):
+                P = self._pattern = _Pattern(mats, n)
         data = P.sum(mats, coefs)
         return EliminatedFactor(self, P, data, Cq,
                                 constant if self.method == "pcg" else None)
@@ -433,7 +476,7 @@ class EliminatedFactor:
         self._factor_direct(data, symmetric)
 
     def _factor_direct(self, data, symmetric: bool) -> None:
-        E, G, P = self.E, self.G, self.P
+        E, G = self.E, self.G
         nf = E.free.size
         self.backend = None
         if symmetric and symmetric_backend() == "cholmod" and nf > 0:
@@ -455,6 +498,9 @@ class EliminatedFactor:
         P = self.P
         if P.strict_lower.size == 0:
             return True
+        if _asymmetry is not None:      # one pass, no temporaries
+            dmax, amax = _asymmetry(data, P.strict_lower, P.mirror_of_lower, P.diag_present)
+            return dmax <= SYMMETRY_RTOL * amax
         lo = data[P.strict_lower]
         amax = max(float(np.max(np.abs(lo))),
                    float(np.max(np.abs(data[P.diag_present]))) if P.diag_present.size else 0.0)
@@ -490,10 +536,13 @@ class EliminatedFactor:
         pos = self.P.diag_pos
         return np.where(pos >= 0, self.data[np.maximum(pos, 0)], 0.0)
 
-    def _pcg(self, b: np.ndarray) -> np.ndarray | None:
+    def _pcg(self, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray | None:
         """PCG on ``A_ff x = b`` preconditioned by the constant part; ``None`` when it fails
-        (no convergence in ``pcg_maxiter`` iterations, non-positive curvature, non-finite)."""
+        (no convergence in ``pcg_maxiter`` iterations, non-positive curvature, non-finite).
+        Stops at ``|r| <= pcg_rtol |b|`` or, with weights ``w`` (free coordinates), when the
+        last update ``max |alpha p| w <= pcg_wtol``."""
         own = self.owner
+        wtol = own.pcg_wtol if w is not None else 0.0
         E = self.E
         free = E.free
         full = np.zeros(self.n)
@@ -517,11 +566,12 @@ class EliminatedFactor:
             alpha = rz / pAp
             x += alpha * p
             r -= alpha * Ap
+            upd = abs(alpha) * float(np.max(np.abs(p) * w)) if wtol > 0.0 else np.inf
             own.n_pcg_iterations += 1
             rn = float(np.linalg.norm(r))
             if not np.isfinite(rn):
                 return None
-            if rn <= tol:
+            if rn <= tol or upd <= wtol:
                 if own.auto_switch and it + 1 > AUTO_SWITCH_ITERATIONS:
                     own.method, own.switched_to_direct = "direct", True
                 return x
@@ -532,9 +582,9 @@ class EliminatedFactor:
             rz = rz_new
         return None
 
-    def _solve_ff(self, b: np.ndarray) -> np.ndarray:
+    def _solve_ff(self, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
         if self.backend == "pcg":
-            x = self._pcg(b)
+            x = self._pcg(b, w)
             if x is not None:
                 return x
             # PCG failed: this factor solves directly from now on
@@ -548,8 +598,10 @@ class EliminatedFactor:
             return np.array(B).reshape(-1)
         return self._lu.solve(b) if self._lu is not None else b[:0]
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        """``x = [dq; dmu]`` from ``b = [b_q; b_c]`` (constraint rows in ``C_q`` order)."""
+    def solve(self, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """``x = [dq; dmu]`` from ``b = [b_q; b_c]`` (constraint rows in ``C_q`` order).
+        ``weights`` (ndof,): the Newton test's weights of ``dq``, for the weighted stop of
+        PCG (ignored by the direct factorisations)."""
         n, m, E = self.n, self.m, self.E
         b = np.asarray(b, dtype=float)
         bq, bc = b[:n], b[n:]
@@ -571,7 +623,7 @@ class EliminatedFactor:
             dmuG = sol[E.free.size:]
             x[n + self.G_rows] = dmuG
         else:
-            dq[E.free] = self._solve_ff(rhs_f)
+            dq[E.free] = self._solve_ff(rhs_f, None if weights is None else weights[E.free])
         x[:n] = dq
         if self.S_rows.size:
             # rows F of the equations: (A dq)_F + alpha dmu_S + (G^T dmu_G)_F = b_F
