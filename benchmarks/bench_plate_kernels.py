@@ -10,7 +10,9 @@ For each mesh, in microseconds per element (best of ``--repeat``, 1 BLAS thread)
   into the global CSR data + ``K_c q``) with ``compiled_kernels`` off / on;
 * ``force only``: ``Plate.nonlinear_force`` (numpy; what modified Newton evaluates);
 
-and the ratios numpy / compiled.  Goal (issue 10): force + tangent < 8 us per element at 64 x 64.
+and the ratios numpy / compiled; then the compiled kernel's CPU time (``time.process_time``:
+steadier than the wall time on a shared machine) per element for the kernel and the
+assembled force + tangent.  Goal (issue 10): force + tangent < 8 us per element at 64 x 64.
 
     python benchmarks/bench_plate_kernels.py [--repeat 3] [--sizes 2 4 8 16 32 64]
 """
@@ -24,12 +26,12 @@ import numpy as np
 from ancflex import Material, Model, rectangular_plate
 
 
-def best_of(fn, repeat):
+def best_of(fn, repeat, clock=time.perf_counter):
     best = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 
@@ -79,8 +81,12 @@ def main() -> None:
             ck = m1.groups[0].compiled
             tck = best_of(lambda: ck.force_and_local_tangent(X), args.repeat) * us
             tca = best_of(lambda: m1.internal_force_and_tangent(q), args.repeat) * us
+            cpu_k = best_of(lambda: ck.force_and_local_tangent(X), args.repeat,
+                            time.process_time) * us
+            cpu_a = best_of(lambda: m1.internal_force_and_tangent(q), args.repeat,
+                            time.process_time) * us
             line += (f" {tck:10.2f} {tk / tck:6.2f} {ta:13.2f} {tca:13.2f} {ta / tca:6.2f}"
-                     f" {tf:11.2f}")
+                     f" {tf:11.2f} | cpu: nb kernel {cpu_k:6.2f}, nb assembled {cpu_a:6.2f}")
         else:
             line += f" {'-':>10} {'-':>6} {ta:13.2f} {'-':>13} {'-':>6} {tf:11.2f}"
         print(line, flush=True)

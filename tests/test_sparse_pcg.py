@@ -126,3 +126,19 @@ def test_weighted_stop_saves_iterations_not_accuracy():
     assert_same(a, b)
     assert a.stats["n_newton"] == b.stats["n_newton"]
     assert b.stats["n_pcg_iterations"] < a.stats["n_pcg_iterations"]
+
+
+def test_scenario_key_sparse_solve(tmp_path):
+    from ancflex.errors import ScenarioError
+    from ancflex.scenarios import build_run, load_scenario
+
+    from .test_run_cli import TINY, write
+    base = TINY[: TINY.index("[dynamics]")]
+    dyn = "[dynamics]\nt_end = 0.01\nh = 1e-3\nlinear_solver = 'sparse'\n"
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(write(tmp_path, base + dyn + "sparse_solve = 'cg'\n"))
+    assert err.value.key == "dynamics.sparse_solve" and "one of" in str(err.value)
+    run = build_run(load_scenario(write(tmp_path, base + dyn + "sparse_solve = 'pcg'\n")))
+    assert run.options["sparse_solve"] == "pcg"
+    sol = simulate(run.model, run.t_span, run.h, progress=False, **run.options)
+    assert sol.success and sol.stats["n_pcg_iterations"] > 0

@@ -96,9 +96,12 @@ from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weight
 
 #: Default spectral radius at infinity (mild high-frequency damping).
 DEFAULT_RHO_INF = 0.8
-#: ``sparse_solve='auto'`` uses PCG from this many coordinates on (where it was measured to
-#: be faster than a Cholesky factorisation per iteration: benchmarks/bench_dynamics.py)
-PCG_AUTO_MIN_NDOF = 5000
+#: ``sparse_solve='auto'`` uses PCG with full Newton from this many coordinates on (where it
+#: was measured to be faster than a Cholesky factorisation per iteration: 16 x 16 plate, 3468
+#: coordinates, 1.4x; 8 x 8, 972, 1.1x; benchmarks/bench_dynamics.py --scaling).  With
+#: modified Newton the re-used factorisation is cheaper per iteration than PCG on the meshes
+#: measured (up to 64 x 64), so 'auto' stays 'direct' there.
+PCG_AUTO_MIN_NDOF = 2000
 
 log = logging.getLogger(__name__)
 
@@ -149,8 +152,8 @@ class GeneralizedAlpha(Integrator):
         D`` (``system.constant_stiffness()``, ``system.damping_matrix()``), factorised once
         per step size, so no factorisation per iteration (falls back to 'direct' for a
         solve that does not converge, and when the matrix is not symmetric); 'auto'
-        (default): 'pcg' from ``PCG_AUTO_MIN_NDOF`` coordinates on when the system has
-        ``constant_stiffness``, else 'direct'; it switches to 'direct' for the rest of the
+        (default): 'pcg' with full Newton from ``PCG_AUTO_MIN_NDOF`` (2000) coordinates on
+        when the system has ``constant_stiffness``, else 'direct'; it switches to 'direct' for the rest of the
         run after a PCG solve that needed more than ``AUTO_SWITCH_ITERATIONS`` (40)
         iterations or failed (a poor preconditioner).  See ``docs/dynamics.md``.
     pcg_rtol, pcg_wtol : float
@@ -223,7 +226,8 @@ class GeneralizedAlpha(Integrator):
         kc = getattr(system, "constant_stiffness", None)
         self._pcg_auto = option == "auto"
         if option == "auto":
-            option = "pcg" if (callable(kc) and self.ndof >= PCG_AUTO_MIN_NDOF) else "direct"
+            option = ("pcg" if (callable(kc) and self.newton == "full"
+                                and self.ndof >= PCG_AUTO_MIN_NDOF) else "direct")
         if option == "pcg":
             if not callable(kc):
                 raise InputError("sparse_solve='pcg' needs a system with constant_stiffness() "

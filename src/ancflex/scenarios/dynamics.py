@@ -12,7 +12,8 @@ Tables (every key is documented in ``docs/dynamics.md``; unknown keys raise)
 ----------------------------------------------------------------------------
 ``[dynamics]``  t_end (required), h (required), t0 = 0, rho_inf = 0.8, newton = 'full' |
                 'modified', rtol = 1e-8, atol = 1e-10, maxiter = 10, min_step = h / 1024,
-                linear_solver = 'auto' | 'dense' | 'sparse', start = 'perturbed' |
+                linear_solver = 'auto' | 'dense' | 'sparse', sparse_solve = 'auto' | 'direct' |
+                'pcg', start = 'perturbed' |
                 'consistent', output = 1 (write every n-th step), progress = true
 ``[damping]``   alpha [1/s], beta [s]: Rayleigh damping ``D = alpha M + beta K_c``, where
                 ``K_c`` is the constant (bending) stiffness only; the membrane / axial
@@ -81,6 +82,7 @@ def _dynamics(t: Table) -> dict:
         "min_step": t.get("min_step", float, h / 2**DEFAULT_HALVINGS,
                           check=lambda v: None if 0 < v <= h else f"must be in (0, h = {h}], got {v}"),
         "linear_solver": t.get("linear_solver", str, "auto", choices=("auto", "dense", "sparse")),
+        "sparse_solve": t.get("sparse_solve", str, "auto", choices=("auto", "direct", "pcg")),
         "start": t.get("start", str, "perturbed", choices=("perturbed", "consistent")),
         "output": t.get("output", int, 1, check=at_least(1)),
         "progress": t.get("progress", bool, True),
@@ -401,7 +403,7 @@ def build_run(sc: Scenario, *, controlled_ok: bool = False) -> Run:
         model.set_initial_velocity(_initial_velocities(model, sc.sections.get("initial_velocity", []),
                                                        drives, dyn["t0"]))
     options = {k: dyn[k] for k in ("rho_inf", "newton", "rtol", "atol", "maxiter", "min_step",
-                                   "linear_solver", "start")}
+                                   "linear_solver", "sparse_solve", "start")}
     from .reduction import build_system, reduced_event  # [reduction]: the reduced model
     system = build_system(sc, model)
     if system is not model:
