@@ -10,16 +10,20 @@
 * SuperLU orderings on the saddle-point matrix (the path before the elimination).
 
 ``--scaling [n ...]`` prints only the steady per-step series (2 warm-up steps, then
-``STEADY_STEPS[n]`` timed steps, 3x as many with modified Newton; set-up reported apart) for the old path (SuperLU on the
-saddle system, up to 32 x 32) and the new one (pins eliminated, CHOLMOD; full and modified
-Newton) side by side, with the ratio to the previous mesh and the growth per doubling of the
-coordinates (``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear).
+``STEADY_STEPS[n]`` timed steps, 3x as many with modified Newton; set-up reported apart) for
+the old path (SuperLU on the saddle system, up to 16 x 16) and the eliminated one (pins
+eliminated; ``sparse_solve='direct'``: CHOLMOD per refresh, ``'pcg'``: conjugate gradients
+preconditioned by the constant part; full and modified Newton) side by side, wall and CPU
+time, with the CPU ratio to the previous mesh, its growth per doubling of the coordinates
+(``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear) and the growth of the cost per
+coordinate per doubling (1.0 = linear).  ``--cases`` picks paths.
 
 Run::
 
     .venv/bin/python benchmarks/bench_dynamics.py                     # everything (~3 min)
     .venv/bin/python benchmarks/bench_dynamics.py --quick             # n = 2, 4, 8, 16 only
-    .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~5 min
+    .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~10 min
+    .venv/bin/python benchmarks/bench_dynamics.py --scaling 16 32 64 --cases "pcg, full"
 """
 from __future__ import annotations
 

@@ -119,8 +119,22 @@ try:
             if a > amax:
                 amax = a
         return dmax, amax
+    @njit(cache=True)
+    def _scale_into(out, c, x):
+        for k in range(x.size):
+            out[k] = c * x[k]
+
+    @njit(cache=True)
+    def _add_scaled(out, c, x):
+        for k in range(x.size):
+            out[k] += c * x[k]
+
+    @njit(cache=True)
+    def _add_scaled_at(out, pos, c, x):
+        for k in range(x.size):
+            out[pos[k]] += c * x[k]
 except ImportError:  # pragma: no cover - numba is a dependency; numpy fallback
-    _asymmetry = None
+    _asymmetry = _scale_into = _add_scaled = _add_scaled_at = None
 
 
 def _cholmod():
@@ -215,6 +229,17 @@ class _Pattern:
         return True
 
     def sum(self, mats, coefs) -> np.ndarray:
+        if _add_scaled_at is not None:      # one pass per term, no temporaries
+            data = np.zeros(self.nnz) if not any(self.term_full) else np.empty(self.nnz)
+            first = True
+            for i in sorted(range(len(mats)), key=lambda i: not self.term_full[i]):
+                x = np.ascontiguousarray(mats[i].data, dtype=float)
+                if self.term_full[i]:
+                    (_scale_into if first else _add_scaled)(data, coefs[i], x)
+                    first = False
+                else:
+                    _add_scaled_at(data, self.term_maps[i], coefs[i], x)
+            return data
         data = None
         for i in sorted(range(len(mats)), key=lambda i: not self.term_full[i]):
             A, c, pos = mats[i], coefs[i], self.term_maps[i]
