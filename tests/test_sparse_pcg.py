@@ -87,6 +87,9 @@ def test_auto_picks_pcg_by_size_and_switches_on_slow_convergence(monkeypatch):
     monkeypatch.setattr(ga_mod, "PCG_AUTO_MIN_NDOF", 50)
     integ = GeneralizedAlpha(plate(n=3)[0], 0.0, 1.0, 1e-3, linear_solver="sparse")
     assert integ.sparse_solve == "pcg"
+    # modified Newton re-uses its factorisation: cheaper per iteration than PCG
+    assert GeneralizedAlpha(plate(n=3)[0], 0.0, 1.0, 1e-3, linear_solver="sparse",
+                            newton="modified").sparse_solve == "direct"
     integ.step()
     assert integ._sparse_solver.backend_used == "pcg"
     # a preconditioner that needs more than AUTO_SWITCH_ITERATIONS: switch to direct
