@@ -96,13 +96,24 @@ def check_method(method: str, pcg_rtol: float, pcg_maxiter: int, where: str = ""
         raise InputError(f"{pre}pcg_wtol must be a number in [0, 1) (0: off), got {pcg_wtol!r}")
 
 
-try:
-    from numba import njit
+_NB: list = []
+
+
+def _numba_kernels():
+    """The one-pass helpers (symmetry test, scaled sums) compiled by numba, or ``None``
+    without numba; imported on first use (``import ancflex.integrate`` stays numba-free)."""
+    if _NB:
+        return _NB[0]
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - numba is a dependency; numpy fallback
+        _NB.append(None)
+        return None
 
     @njit(cache=True)
-    def _asymmetry(data, lower, mirror, diag):
+    def asymmetry(data, lower, mirror, diag):
         """``(max |A_ij - A_ji|, max |A|)`` over the strict lower triangle and the diagonal
-        (NaN propagates: a NaN entry makes the test fail)."""
+        (a NaN difference gives inf: the matrix then counts as not symmetric)."""
         dmax = 0.0
         amax = 0.0
         for k in range(lower.size):
@@ -119,22 +130,26 @@ try:
             if a > amax:
                 amax = a
         return dmax, amax
+
     @njit(cache=True)
-    def _scale_into(out, c, x):
+    def scale_into(out, c, x):
         for k in range(x.size):
             out[k] = c * x[k]
 
     @njit(cache=True)
-    def _add_scaled(out, c, x):
+    def add_scaled(out, c, x):
         for k in range(x.size):
             out[k] += c * x[k]
 
     @njit(cache=True)
-    def _add_scaled_at(out, pos, c, x):
+    def add_scaled_at(out, pos, c, x):
         for k in range(x.size):
             out[pos[k]] += c * x[k]
-except ImportError:  # pragma: no cover - numba is a dependency; numpy fallback
-    _asymmetry = _scale_into = _add_scaled = _add_scaled_at = None
+
+    from types import SimpleNamespace
+    _NB.append(SimpleNamespace(asymmetry=asymmetry, scale_into=scale_into,
+                               add_scaled=add_scaled, add_scaled_at=add_scaled_at))
+    return _NB[0]
 
 
 def _cholmod():
@@ -229,16 +244,17 @@ class _Pattern:
         return True
 
     def sum(self, mats, coefs) -> np.ndarray:
-        if _add_scaled_at is not None:      # one pass per term, no temporaries
+        nb = _numba_kernels()
+        if nb is not None:                  # one pass per term, no temporaries
             data = np.zeros(self.nnz) if not any(self.term_full) else np.empty(self.nnz)
             first = True
             for i in sorted(range(len(mats)), key=lambda i: not self.term_full[i]):
                 x = np.ascontiguousarray(mats[i].data, dtype=float)
                 if self.term_full[i]:
-                    (_scale_into if first else _add_scaled)(data, coefs[i], x)
+                    (nb.scale_into if first else nb.add_scaled)(data, coefs[i], x)
                     first = False
                 else:
-                    _add_scaled_at(data, self.term_maps[i], coefs[i], x)
+                    nb.add_scaled_at(data, self.term_maps[i], coefs[i], x)
             return data
         data = None
         for i in sorted(range(len(mats)), key=lambda i: not self.term_full[i]):
@@ -523,8 +539,9 @@ class EliminatedFactor:
         P = self.P
         if P.strict_lower.size == 0:
             return True
-        if _asymmetry is not None:      # one pass, no temporaries
-            dmax, amax = _asymmetry(data, P.strict_lower, P.mirror_of_lower, P.diag_present)
+        nb = _numba_kernels()
+        if nb is not None:              # one pass, no temporaries
+            dmax, amax = nb.asymmetry(data, P.strict_lower, P.mirror_of_lower, P.diag_present)
             return dmax <= SYMMETRY_RTOL * amax
         lo = data[P.strict_lower]
         amax = max(float(np.max(np.abs(lo))),
