@@ -145,3 +145,24 @@ def test_scenario_key_sparse_solve(tmp_path):
     assert run.options["sparse_solve"] == "pcg"
     sol = simulate(run.model, run.t_span, run.h, progress=False, **run.options)
     assert sol.success and sol.stats["n_pcg_iterations"] > 0
+
+
+def test_drive_of_one_component_uses_full_preconditioner():
+    """A drive of one component (a time-dependent fixed increment, dq_F != 0) leaves the
+    fixed set without whole (x, y, z) triples: the constant part is then factorised on the
+    coordinates (not as p (x) I3), and PCG still gives the direct path's trajectory."""
+    def build():
+        m, body = plate()
+        z0 = m.reference_coordinates()[m.dofs(body.node_set("corner_01"), ("r",), [2])]
+        m.prescribe(body.node_set("corner_01"), ("r",), [2],
+                    lambda t: (z0 + 0.02 * (1.0 - np.cos(20 * t)), 0.4 * np.sin(20 * t) * np.ones(1),
+                               8.0 * np.cos(20 * t) * np.ones(1)))
+        return m
+    a = run(build(), sparse_solve="direct")
+    b = run(build(), sparse_solve="pcg")
+    assert_same(a, b)
+    assert a.stats["n_newton"] == b.stats["n_newton"]
+    integ = GeneralizedAlpha(build(), 0.0, 1.0, 1e-3, linear_solver="sparse", sparse_solve="pcg")
+    integ.step()
+    assert integ._sparse_solver.backend_used == "pcg"
+    assert isinstance(integ._lin._pre, _sparse.EliminatedFactor)
