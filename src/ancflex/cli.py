@@ -263,6 +263,15 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
     r = build_run(sc)
     system = r.system          # the reduced model with a [reduction] table, else r.model
     reduced = system is not r.model
+    from .scenarios.reduction import make_adaptive
+    adaptive = make_adaptive(sc, system) if reduced else None
+    if adaptive is not None:
+        if prior is not None:
+            raise InputError("--resume is not supported for a run with [reduction] adapt (the "
+                             "basis changed during the run): run it again")
+        d = Path(out) if out else Path(f"{Path(scenario).stem}_run")
+        _run_adaptive(sc, r, system, adaptive, d, vtk_every, progress)
+        return
     t_span = r.t_span
     if prior is not None:
         from .io.results import read_results
@@ -312,6 +321,55 @@ def run(scenario: str | None, out: str | None, vtk_every: int | None, progress: 
         indicator.write(d / "results.h5")
         click.echo(indicator.summary())
     _report_run(sol, system, r, d, h5, writer, vtk_every, reduced)
+
+
+def _run_adaptive(sc, r, system, adaptive, d: Path, vtk_every, progress) -> None:
+    """``ancflex run`` of a scenario with ``[reduction] adapt``: the basis changes during the
+    run, so results.h5 holds full coordinates only (no /reduced) plus /reduction/adaptations."""
+    from .io.export import EveryNth, Tee, VTKWriter
+    from .io.results import ResultsWriter
+    from .reduction.adaptive import simulate_adaptive, write_adaptations
+    from .scenarios.reduction import ScenarioError, describe, make_indicator
+    if r.events:
+        raise ScenarioError("reduction.adapt", "latches and drives ([[latches]], [[drives]]) are "
+                            "not supported with an adaptive basis yet; remove adapt or the events")
+    d.mkdir(parents=True, exist_ok=True)
+    _clear_old_output(d)
+    n_nominal = (r.t_span[1] - r.t_span[0]) / r.h
+    if vtk_every is None:
+        vtk_every = max(1, round(n_nominal / 100))
+    h5 = ResultsWriter(d / "results.h5", model=r.model, scenario_text=sc.text)
+    writer = Tee(h5 if r.output == 1 else EveryNth(h5, r.output),
+                 VTKWriter(r.model, d / "vtk", every=vtk_every) if vtk_every else None)
+    click.echo(f"{sc.name}: {r.model.ndof} coordinates, {r.model.n_constraints()} constraint "
+               f"equations, t = {r.t_span[0]:g} .. {r.t_span[1]:g} s, h = {r.h:g} s "
+               f"(about {n_nominal:.0f} steps), rho_inf = {r.options['rho_inf']:g}")
+    click.echo(f"reduced model: {describe(system)}")
+    click.echo(adaptive.describe())
+    meta = {"scenario": str(sc.path or ""), "name": sc.name, "reduction": describe(system)}
+    indicator = make_indicator(sc, system)
+    options = {k: v for k, v in r.options.items() if k not in ("method",)}
+    try:
+        sol = simulate_adaptive(system, r.t_span, r.h, adaptive, writer=writer,
+                                observers=[indicator] if indicator else (), metadata=meta, **options)
+    finally:
+        h5.close()
+    write_adaptations(d / "results.h5", sol, adaptive)
+    if indicator is not None:
+        indicator.write(d / "results.h5")
+        click.echo(indicator.summary())
+    st = sol.stats
+    added = sum(a.n_added for a in sol.adaptations)
+    removed = sum(a.n_removed for a in sol.adaptations)
+    click.echo(f"steps {st['n_steps']}, Newton iterations {st['n_newton']}, wall time {sol.wall:.3g} s "
+               f"(of which adaptations {sol.adapt_wall:.3g} s)")
+    click.echo(f"basis adaptations {len(sol.adaptations)}: {added} directions added, {removed} "
+               f"removed, {st['n_full_residuals']} full residuals; final basis "
+               f"{sol.reduced.ndof} coordinates (written to /reduction/adaptations)")
+    click.echo(f"wrote {d / 'results.h5'} ({h5.n} steps, full coordinates)")
+    if not sol.success:
+        click.echo(f"error: integration failed: {sol.message}", err=True)
+        sys.exit(EXIT_NUMERICAL)
 
 
 def _report_run(sol, system, r, d: Path, h5, writer, vtk_every: int, reduced: bool) -> None:

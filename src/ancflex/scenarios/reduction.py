@@ -41,6 +41,10 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
 ``indicator_length``     length scale of the relative error [m] (default: body size)
 ``indicator_mode``  "reference" (default) | "linear" | "positive" | "absolute" | "drift"
 ``indicator_calibration``  JSON file of an IndicatorCalibration (fitted on other runs; optional)
+``adapt``           (basis = "vector") table ``{every = 40, max_dof = 60, method = "residual",
+                    time_scale, correct = false, indicator_mode = "absolute", indicator_every,
+                    rtol = 1e-6, drop = "energy"}``: adapt the basis during ``ancflex run`` from the full residual
+                    (``ancflex.reduction.adaptive``); adaptations go to ``/reduction/adaptations``
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
 least one key (``enabled = true`` for all defaults).
@@ -163,6 +167,43 @@ def _vector_item(t: Table) -> dict:
     return e
 
 
+_ADAPT_METHODS = ("residual", "newton", "indicator")
+_INDICATOR_MODES = ("reference", "linear", "positive", "absolute", "drift")
+
+
+def _adapt(t: Table | None):
+    """``[reduction.adapt]``: the options of :class:`~ancflex.reduction.adaptive.AdaptiveBasis`."""
+    if t is None:
+        return None
+    if not isinstance(t.data, dict):
+        raise ScenarioError(t.path, "must be a table, e.g. adapt = {every = 40, max_dof = 60, "
+                            f'method = "residual"}}, got {t.data!r}')
+    out = {"every": t.get("every", int, 40, check=at_least(1)),
+           "max_dof": t.get("max_dof", int, None, check=at_least(1)),
+           "method": t.get("method", str, "residual", choices=_ADAPT_METHODS),
+           "time_scale": t.get("time_scale", float, None, check=positive),
+           "correct": t.get("correct", bool, False),
+           "indicator_mode": t.get("indicator_mode", str, "absolute", choices=_INDICATOR_MODES),
+           "indicator_every": t.get("indicator_every", int, None, check=at_least(1)),
+           "rtol": t.get("rtol", float, 1e-6,
+                         check=lambda v: None if 0.0 < v < 1.0 else f"must lie in (0, 1), got {v}"),
+           "drop": t.get("drop", str, "energy", choices=("energy", "adaptive")),
+           "key": t.path}
+    t.finish()
+    key = t.path
+    if out["time_scale"] is not None and out["method"] != "residual":
+        raise ScenarioError(f"{key}.time_scale", 'applies to method = "residual" only')
+    if out["correct"] and out["method"] == "residual":
+        raise ScenarioError(f"{key}.correct", 'applies to method = "newton" or "indicator" only')
+    if "indicator_mode" in t.data and out["method"] != "indicator":
+        raise ScenarioError(f"{key}.indicator_mode", 'applies to method = "indicator" only')
+    ie = out["indicator_every"]
+    if ie is not None and (out["method"] != "indicator" or out["every"] % ie):
+        raise ScenarioError(f"{key}.indicator_every", 'applies to method = "indicator" and must '
+                            f"divide every ({out['every']}), got {ie}")
+    return out
+
+
 def _ecsw(t: Table | None) -> dict:
     if t is None:
         return {"snapshots": None, "tol": 1e-3, "max_elements": None, "key": None}
@@ -196,10 +237,11 @@ def _reduction(t: Table) -> dict:
            "indicator_length": t.get("indicator_length", float, None, check=positive),
            "indicator_mode": t.get("indicator_mode", str, "reference",
                                    choices=("reference", "linear", "positive", "absolute", "drift")),
-           "indicator_calibration": t.get("indicator_calibration", str, None)}
+           "indicator_calibration": t.get("indicator_calibration", str, None),
+           "adapt": _adapt(t.sub("adapt"))}
     key = out["key"]
     if out["basis"] == "kronecker":
-        for k in ("vector", "hyper_reduction", "ecsw"):
+        for k in ("vector", "hyper_reduction", "ecsw", "adapt"):
             if k in t.data:
                 raise ScenarioError(f"{key}.{k}", 'applies to basis = "vector" only; set basis = '
                                     '"vector" or remove it')
@@ -365,6 +407,31 @@ def make_indicator(sc: Scenario, system):
     return ErrorIndicator(system, every=opts["indicator_every"],
                           threshold=opts["indicator_threshold"], length=opts["indicator_length"],
                           mode=opts["indicator_mode"], calibration=cal)
+
+
+def make_adaptive(sc: Scenario, system):
+    """The :class:`~ancflex.reduction.adaptive.AdaptiveBasis` of ``[reduction] adapt`` (None:
+    no adaptation). ``max_dof`` defaults to the starting basis' size (replacement only)."""
+    opts = reduction_options(sc)
+    a = opts.get("adapt") if opts else None
+    if not a or not is_reduced(system):
+        return None
+    from ..reduction.adaptive import AdaptiveBasis, _column_groups
+    max_dof = a["max_dof"] if a["max_dof"] is not None else system.ndof
+    fixed, _ = _column_groups(system)
+    if max_dof < fixed.size + 1:
+        raise ScenarioError(f"{a['key']}.max_dof", f"is {max_dof}: it must hold the {fixed.size} "
+                            "boundary and Kronecker coordinates plus one adaptive direction")
+    if max_dof < system.ndof:
+        raise ScenarioError(f"{a['key']}.max_dof", f"is {max_dof}, but the starting basis already "
+                            f"has {system.ndof} coordinates; raise it or make the basis smaller")
+    try:
+        return AdaptiveBasis(every=a["every"], max_dof=max_dof, method=a["method"],
+                             time_scale=a["time_scale"], correct=a["correct"],
+                             indicator_mode=a["indicator_mode"], indicator_every=a["indicator_every"],
+                             rtol=a["rtol"], drop=a["drop"])
+    except InputError as exc:
+        raise ScenarioError(a["key"], str(exc)) from exc
 
 
 def build_system(sc: Scenario, model):
