@@ -63,6 +63,29 @@ VARIANTS = {
     "ind-corr-40-keep": (21, dict(method="indicator", every=40, indicator_every=8, correct=True,
                                   drop="adaptive"), None),
     "newton-corr-8-keep": (21, dict(method="newton", every=8, correct=True, drop="adaptive"), None),
+    "ind-corr-40-lin-keep": (21, dict(method="indicator", every=40, indicator_every=8, correct=True,
+                                      indicator_mode="linear", drop="adaptive"), None),
+    "ind-corr-40-ref-keep": (21, dict(method="indicator", every=40, indicator_every=8, correct=True,
+                                      indicator_mode="reference", drop="adaptive"), None),
+    "ind-corr-20-lin-keep": (21, dict(method="indicator", every=20, indicator_every=4, correct=True,
+                                      indicator_mode="linear", drop="adaptive"), None),
+    "ind-corr-40-lin": (21, dict(method="indicator", every=40, indicator_every=8, correct=True,
+                                 indicator_mode="linear"), None),
+    "ind-pos-40-abs-keep": (21, dict(method="indicator", every=40, indicator_every=8,
+                                     correct="position", drop="adaptive"), None),
+    "ind-pos-40-ref-keep": (21, dict(method="indicator", every=40, indicator_every=8,
+                                     correct="position", indicator_mode="reference", drop="adaptive"), None),
+    "ind-40-keep": (21, dict(method="indicator", every=40, indicator_every=8, drop="adaptive"), None),
+    "newton-40-keep": (21, dict(method="newton", every=40, drop="adaptive"), None),
+    "newton-pos-40-keep": (21, dict(method="newton", every=40, correct="position", drop="adaptive"), None),
+    "ind-corr-40-eg": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                energy_tol=0.01), None),
+    "ind-corr-40-eg-keep": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                     energy_tol=0.01, drop="adaptive"), None),
+    "ind-corr-40-lin-eg": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                    indicator_mode="linear", energy_tol=0.01), None),
+    "ind-corr-20-eg": (21, dict(method="indicator", every=20, indicator_every=4, correct="state",
+                                energy_tol=0.01), None),
     "fixed60-ecsw": (27, None, 1e-2),
     "res-static-40-ecsw": (21, dict(method="residual", every=40), 1e-2),
 }
@@ -102,7 +125,43 @@ def run_variant(name, cfg, sets, ref, T, h=V.H, max_dof=60):
                         max_transfer_residual=max([a.position_residual for a in s.adaptations] + [0.0]),
                         max_correction=max([a.correction for a in s.adaptations] + [0.0]))
     err = V.errors(ref, res, Ts=(min(T, 0.25), T))
-    return dict(variant=name, err=err, setup=setup, success=bool(res["success"]), **info)
+    tt, d = S.distance(ref, res)
+    marks = np.arange(0.05, T + 1e-9, 0.05)
+    hist = [[float(m), float(d[tt <= m + 1e-9].max(initial=0.0)),
+             float(d[np.argmin(np.abs(tt - m))].max())] for m in marks if tt[-1] >= m - 1e-9]
+    return dict(variant=name, err=err, setup=setup, success=bool(res["success"]), history=hist,
+                **info)
+
+
+def _fmt(x):
+    return "-" if x is None else ("> 100 %" if x > 1 else f"{100 * x:.1f} %")
+
+
+def table(path: Path):
+    """Markdown: one row per variant, validation and test errors, adaptations, wall times."""
+    rows = json.loads(path.read_text())
+    by = {}
+    for r in rows:
+        by.setdefault(r["variant"], {})[r["case"]] = r
+    print("| variant | start DOF -> max | validation 0-0.25 / 0-0.5 | test 0-0.25 / 0-0.5 | "
+          "adaptations (test: +added / -removed) | test wall [s] (of which adapting) | test cpu [s] |")
+    print("|---|---|---|---|---|---|---|")
+    for name, d in by.items():
+        if name == "full":
+            continue
+        v, t = d.get("valid"), d.get("test")
+        pod = VARIANTS[name][0]
+        ve = f"{_fmt(v['err'][0])} / {_fmt(v['err'][1])}" if v else "-"
+        te = f"{_fmt(t['err'][0])} / {_fmt(t['err'][1])}" if t else "-"
+        ad = f"{t['n_adapt']} (+{t['added']} / -{t['removed']})" if t else (
+            f"{v['n_adapt']} (+{v['added']} / -{v['removed']})" if v else "-")
+        w = f"{t['wall']:.1f} ({t['adapt_wall']:.1f})" if t else "-"
+        c = f"{t['cpu']:.1f}" if t else "-"
+        print(f"| {name} | {33 + pod} -> {d[next(iter(d))]['max_dof']} | {ve} | {te} | {ad} | {w} | {c} |")
+    for name, d in by.items():
+        if name == "full":
+            for c, r in d.items():
+                print(f"full model ({c}): {r['ndof']} DOF, wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s")
 
 
 def main(argv=None):
@@ -115,7 +174,10 @@ def main(argv=None):
     ap.add_argument("--train", default="", help="comma list of training labels (default all five)")
     ap.add_argument("--out", default="out/adaptive")
     ap.add_argument("--time-full", action="store_true", help="also time the full run of each case")
+    ap.add_argument("--table", action="store_true", help="print the markdown table of the stored rows")
     a = ap.parse_args(argv)
+    if a.table:
+        return table(Path(a.out) / f"adaptive_{a.mesh}x{a.mesh}_T{a.T:g}.json")
     n, T = a.mesh, a.T
     snap = Path("out/vector")
     cfgs = V.train_configs(n)

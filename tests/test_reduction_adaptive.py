@@ -59,8 +59,11 @@ def _rigid(model, R, c):
 
 
 @pytest.mark.parametrize("method, kw", [("residual", {}), ("residual", {"time_scale": 0.01}),
-                                        ("newton", {"correct": True}),
-                                        ("indicator", {"correct": True, "indicator_every": 2})])
+                                        ("newton", {"correct": "state"}),
+                                        ("newton", {"correct": "position"}),
+                                        ("indicator", {"correct": "state", "indicator_every": 2}),
+                                        ("indicator", {"correct": "state", "indicator_every": 2,
+                                                       "energy_tol": 0.05})])
 def test_rigid_motion_exact_after_adaptations(training, method, kw):
     model, _ = _plate(2)
     red = reduce_vector(model, boundary=SEED, modes=2, vector=[VectorPOD(training, n_vectors=6)])
@@ -150,7 +153,7 @@ def test_adaptive_run_restarts_nothing_when_the_basis_does_not_change(training):
 def test_bad_arguments():
     for kw, word in ((dict(every=0), "every"), (dict(method="x"), "method"),
                      (dict(max_dof=0), "max_dof"), (dict(time_scale=1.0, method="newton"), "time_scale"),
-                     (dict(correct=True), "correct"), (dict(drop="all"), "drop"),
+                     (dict(correct="state"), "correct"), (dict(method="newton", correct="yes"), "correct"), (dict(drop="all"), "drop"),
                      (dict(method="indicator", every=10, indicator_every=3), "indicator_every")):
         with pytest.raises(InputError, match=word):
             AdaptiveBasis(**kw)
@@ -200,9 +203,11 @@ def test_adaptations_are_events_in_results(tmp_path, snapshots):
     ('adapt = {methd = "residual"}\n', "reduction.adapt.methd"),
     ('adapt = {method = "static"}\n', "reduction.adapt.method"),
     ('adapt = {method = "newton", time_scale = 0.1}\n', "reduction.adapt.time_scale"),
+    ('adapt = {correct = "state"}\n', "reduction.adapt.correct"),
     ("adapt = {correct = true}\n", "reduction.adapt.correct"),
     ("adapt = {max_dof = 10}\n", "reduction.adapt.max_dof"),
     ('adapt = {drop = "all"}\n', "reduction.adapt.drop"),
+    ('adapt = {method = "newton", energy_tol = 0.01}\n', "reduction.adapt.energy_tol"),
     ("adapt = 3\n", "reduction.adapt"),
 ])
 def test_bad_adapt_keys_are_named(tmp_path, table, key):
@@ -220,3 +225,21 @@ def test_adapt_needs_a_vector_basis(tmp_path):
                                       "adapt = {every = 4}\n"))
     with pytest.raises(ScenarioError, match=r"reduction\.adapt"):
         build_run(load_scenario(p))
+
+
+def test_energy_guard_accepts_energy_neutral_and_rejects_energy_changing_corrections(training):
+    from ancflex.reduction.adaptive import _energy_guard
+    model, _ = _plate(2)
+    red = reduce_vector(model, boundary=SEED, modes=2, vector=[VectorPOD(training, n_vectors=6)])
+    st = State(t=0.0, q=red.e_ref.copy(), v=red.project(_rigid(model, np.eye(3), (0.0, 0.0, 1.0))
+                                                        - model.reference_coordinates()),
+               a=np.zeros(red.ndof), lam=np.zeros(3), extra={"acc": np.zeros(red.ndof)})
+    kinetic = 0.5 * 7810.0 * 0.01 * 0.09 * 1.0            # 1 m/s rigid translation
+    q0 = model.reference_coordinates()
+    horizontal = _rigid(model, np.eye(3), (0.01, 0.02, 0.0)) - q0      # no work, no strain
+    assert _energy_guard(red, st, {"dq": horizontal}, 1e-9) == 1.0
+    dz = 0.6 * 0.01 * kinetic / (7810.0 * 0.01 * 0.09 * 9.81)         # 0.6 tol of KE in m g dz
+    up = _rigid(model, np.eye(3), (0.0, 0.0, dz)) - q0
+    assert _energy_guard(red, st, {"dq": up}, 0.01) == 1.0
+    assert _energy_guard(red, st, {"dq": 2.5 * up}, 0.01) == 0.5        # 1.5 tol -> half: 0.75
+    assert _energy_guard(red, st, {"dq": 10 * up}, 0.01) == 0.0

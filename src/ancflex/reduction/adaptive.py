@@ -16,13 +16,14 @@ looked at -- and turned into ONE new basis direction ``d`` (``method``):
   ``time_scale = None``: the static response ``K_0^{-1} r``);
 * ``"newton"`` (hybrid): one full-order Newton iteration of the generalized-alpha step that
   produced the state: ``[A, C_q^T; C_q, 0] [dq; dmu] = [s r; -C]``, ``A = M + s (gamma /
-  (beta h)) D + s K(q)`` (the current full tangent), ``d = dq``. With ``correct=True`` the
+  (beta h)) D + s K(q)`` (the current full tangent), ``d = dq``. With ``correct="state"`` the
   state itself is corrected as by that Newton iteration (``q += dq``, ``v += gamma/(beta h) dq``,
-  the accelerations alike, ``lambda += dmu / s``);
+  the accelerations alike, ``lambda += dmu / s``); ``correct="position"``: ``q += dq`` only;
 * ``"indicator"``: the error vector ``eps`` of an :class:`~ancflex.reduction.indicator.ErrorIndicator`
   that runs along (``indicator_mode``), i.e. the estimate of ``q_full - T e``; with
-  ``correct=True`` the state is moved by that estimate (``q += eps``, ``v += deps``) and the
-  indicator's error state restarts at zero.
+  ``correct="state"`` the state is moved by that estimate (``q += eps``, ``v += deps``) and the
+  indicator's error state restarts at zero; ``correct="position"``: ``q += eps`` only (the
+  indicator keeps its velocity error).
 
 ``d`` is reduced to its interior remainder (zero on the boundary), ``M``-orthogonalised
 against the current interior columns (twice) and normalised; it is kept only when its part
@@ -64,7 +65,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import InputError
+from ..errors import AncflexError, InputError
 from ..integrate.base import State
 from ..integrate.generalized_alpha import GeneralizedAlpha
 
@@ -84,14 +85,21 @@ class AdaptiveBasis:
     method : ``"residual"`` | ``"newton"`` | ``"indicator"``
     time_scale : float, optional
         ``"residual"`` only: filter ``(K_0 + (2 / time_scale)^2 M)^{-1} r``; ``None``: static.
-    correct : bool
-        ``"newton"``/``"indicator"``: also correct the state (hybrid step). Default False.
+    correct : ``"none"`` | ``"position"`` | ``"state"`` (or bool: False = none, True = state)
+        ``"newton"``/``"indicator"``: also correct the state (hybrid step): the positions only
+        (velocities and accelerations projected as in a plain transfer) or the whole state.
     indicator_mode : str
         Stiffness mode of the indicator that ``"indicator"`` runs along (default ``"absolute"``).
     indicator_every : int
         Steps between that indicator's checks (default: ``every``; must divide it).
     rtol : float
         Keep a direction when its part outside ``span(T)`` exceeds ``rtol`` of its norm.
+    energy_tol : float, optional
+        Energy guard of a state correction: apply the largest of 1, 1/2, 1/4 of it for which
+        the full model's total energy changes by at most ``energy_tol`` times the kinetic
+        energy (the full and the reduced model both conserve energy up to the integrator's
+        dissipation, so a correction that changes it is not the true error), else none (the
+        direction is still added). ``None`` (default): no guard.
     drop : ``"energy"`` | ``"adaptive"``
         Which columns may go when the basis is full: every vector column (POD and earlier
         adaptive directions, least energy first; default) or earlier adaptive directions only
@@ -99,9 +107,9 @@ class AdaptiveBasis:
     """
 
     def __init__(self, every: int = 40, max_dof: int = 60, method: str = "residual", *,
-                 time_scale: float | None = None, correct: bool = False,
+                 time_scale: float | None = None, correct: bool | str = "none",
                  indicator_mode: str = "absolute", indicator_every: int | None = None,
-                 rtol: float = 1e-6, drop: str = "energy"):
+                 rtol: float = 1e-6, drop: str = "energy", energy_tol: float | None = None):
         if drop not in ("energy", "adaptive"):
             raise InputError(f"AdaptiveBasis: drop must be 'energy' or 'adaptive', got {drop!r}")
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
@@ -115,7 +123,12 @@ class AdaptiveBasis:
             raise InputError(f"AdaptiveBasis: time_scale must be positive [s], got {time_scale!r}")
         if time_scale is not None and method != "residual":
             raise InputError("AdaptiveBasis: time_scale applies to method 'residual' only")
-        if correct and method == "residual":
+        if isinstance(correct, bool):
+            correct = "state" if correct else "none"
+        if correct not in ("none", "position", "state"):
+            raise InputError(f"AdaptiveBasis: correct must be 'none', 'position' or 'state', got "
+                             f"{correct!r}")
+        if correct != "none" and method == "residual":
             raise InputError("AdaptiveBasis: correct applies to methods 'newton' and 'indicator' "
                              "only (the static residual response is no state correction)")
         from .indicator import MODES
@@ -131,11 +144,16 @@ class AdaptiveBasis:
         self.max_dof = int(max_dof)
         self.method = method
         self.time_scale = None if time_scale is None else float(time_scale)
-        self.correct = bool(correct)
+        self.correct = correct
         self.indicator_mode = indicator_mode
         self.indicator_every = int(ie)
         self.rtol = float(rtol)
         self.drop = drop
+        if energy_tol is not None and not float(energy_tol) > 0:
+            raise InputError(f"AdaptiveBasis: energy_tol must be positive, got {energy_tol!r}")
+        if energy_tol is not None and correct == "none":
+            raise InputError("AdaptiveBasis: energy_tol guards a state correction; set correct too")
+        self.energy_tol = None if energy_tol is None else float(energy_tol)
 
     def describe(self) -> str:
         s = f"adaptive basis: method {self.method}, every {self.every} steps, max {self.max_dof} DOF"
@@ -143,8 +161,10 @@ class AdaptiveBasis:
             s += f", time scale {self.time_scale:g} s"
         if self.method == "indicator":
             s += f", indicator mode {self.indicator_mode} every {self.indicator_every} steps"
-        if self.correct:
-            s += ", state corrected"
+        if self.correct != "none":
+            s += f", {self.correct} corrected"
+        if self.energy_tol is not None:
+            s += f" (energy guard {self.energy_tol:g})"
         if self.drop != "energy":
             s += ", only adaptive directions dropped"
         return s
@@ -153,7 +173,7 @@ class AdaptiveBasis:
         return {"every": self.every, "max_dof": self.max_dof, "method": self.method,
                 "time_scale": self.time_scale, "correct": self.correct,
                 "indicator_mode": self.indicator_mode, "indicator_every": self.indicator_every,
-                "rtol": self.rtol, "drop": self.drop}
+                "rtol": self.rtol, "drop": self.drop, "energy_tol": self.energy_tol}
 
 
 @dataclass
@@ -171,6 +191,7 @@ class Adaptation:
     position_residual: float      # ||T' e' - q|| / ||q - q_ref|| of the transfer (0 when adding)
     velocity_residual: float      # ||T' de' - v|| / ||v||
     kinetic_energy_change: float  # 1/2 de'^T M' de' - 1/2 v^T M v [J] (after a correction)
+    correction_scale: float       # fraction of the correction applied (energy guard; 0: none)
     wall: float                   # wall time of this adaptation [s]
 
 
@@ -306,6 +327,7 @@ class _Adapter:
         self.M = sp.csr_array(m.mass())
         self.n_full_residuals = 0
         self.n_full_factorizations = 0
+        self.n_energy_evaluations = 0
         mask = np.ones(m.ndof, dtype=bool)
         mask[red.boundary_full_dofs] = False
         self.idof = np.flatnonzero(mask)
@@ -313,6 +335,8 @@ class _Adapter:
         self._K0 = sp.csr_array(m.force_jacobians(0.0, m.reference_coordinates(), np.zeros_like(v0))[0])
         self._lu = None
         self.indicator = None
+        pos = [m.scalar_index(n, "r") for n, kinds in enumerate(m.node_kinds) if "r" in kinds]
+        self.pos_dofs = (np.asarray(pos)[:, None] * m.dim + np.arange(m.dim)).ravel()
 
     def residual(self, red, st: State):
         m = self.model
@@ -361,6 +385,20 @@ class _Adapter:
         dq = x[:m.ndof]
         dmu = x[m.ndof:]
         return dq, dict(dv=gv * dq, dacc=dq / bh2, da=ca * dq / bh2, dlam=dmu / s)
+
+
+def _energy_guard(red, st: State, corr: dict, tol: float) -> float:
+    """The largest of 1, 1/2, 1/4 for which the corrected state's total energy (full model) differs
+    from the uncorrected one by at most ``tol`` times its kinetic energy; 0: none does."""
+    m = red.model
+    q, v = red.expand(st.q), red.expand(st.v)
+    en = m.energies(q, v)
+    ref = tol * max(en["kinetic"], 1e-300)
+    for a in (1.0, 0.5, 0.25):
+        e1 = m.energy(q + a * corr["dq"], v + a * corr.get("dv", 0.0))
+        if abs(e1 - en["total"]) <= ref:
+            return a
+    return 0.0
 
 
 def _energy_rank(red, K0, E, dE, cols):
@@ -486,9 +524,13 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
                 o.ob.red = red
         if sw is not None:
             sw.red, sw.skip = red, not first
-        sol = simulate(red, (t, t_end), h, method=_Continue, carry=carry, callback=cb,
-                       observers=obs, writer=sw, progress=False, throw=False, compiled=False,
-                       **options)
+        try:
+            sol = simulate(red, (t, t_end), h, method=_Continue, carry=carry, callback=cb,
+                           observers=obs, writer=sw, progress=False, throw=False, compiled=False,
+                           **options)
+        except AncflexError as exc:          # e.g. a singular iteration matrix: stop, report
+            success, message = False, f"{type(exc).__name__} at t > {t:.6g} s: {exc}"
+            break
         s0 = 0 if first else 1
         ts.append(sol.t[s0:])
         qs.append(red.expand(sol.q[s0:]))
@@ -513,11 +555,16 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
             d = ada.static_response(r)
         elif adapt.method == "newton":
             d, corr = ada.newton_correction(integ, r, q, v, Cq, st.t)
+            corr["dq"] = d
+            if adapt.correct == "none":
+                corr = None
         else:
             eps, deps = ind._state[1], ind._state[2]
             d = eps
-            if adapt.correct:
+            if adapt.correct != "none":
                 corr = dict(dq=eps, dv=deps)
+        if corr is not None and adapt.correct == "position":
+            corr = {"dq": corr["dq"]}
         col, frac = new_direction(red, d)
         fixed, drop = _column_groups(red)
         if adapt.drop == "adaptive":
@@ -545,17 +592,25 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
             new = rebuild(red, T_new, labels, point_weights)
         # state correction (hybrid): applied in full coordinates, then transferred
         cnorm = 0.0
+        scale = 1.0 if corr is not None else 0.0
+        if corr is not None and adapt.energy_tol is not None:
+            scale = _energy_guard(red, st, corr, adapt.energy_tol)
+            ada.n_energy_evaluations += 4 if scale == 0.0 else 1 + {1.0: 1, 0.5: 2, 0.25: 3}[scale]
+            if scale == 0.0:
+                corr = None
+            else:
+                corr = {k: scale * v for k, v in corr.items()}
         if corr is not None:
-            dq = corr["dq"] if "dq" in corr else d
+            dq = corr["dq"]
             st = State(t=st.t, q=st.q, v=st.v, a=st.a, lam=st.lam.copy(), extra=dict(st.extra), h=st.h)
             qf = red.expand(st.q) + dq
-            vf = red.expand(st.v) + corr["dv"]
+            vf = red.expand(st.v) + corr.get("dv", 0.0)
             af = red.expand(st.a) + corr.get("da", 0.0)
             accf = red.expand(st.extra["acc"]) + corr.get("dacc", 0.0)
             if "dlam" in corr and st.lam.size:
                 st.lam = st.lam + corr["dlam"][:st.lam.size]
-            pd = red.model.ndof // red.dim
-            cnorm = float(np.max(np.linalg.norm(np.asarray(dq).reshape(pd, red.dim), axis=1)))
+            cnorm = float(np.max(np.linalg.norm(np.asarray(dq)[ada.pos_dofs].reshape(-1, red.dim),
+                                                axis=1)))
             stn = State(t=st.t, q=new.project(qf), v=new.project(vf), a=new.project(af), lam=st.lam,
                         extra={"acc": new.project(accf)}, h=st.h)
             M = ada.M
@@ -568,7 +623,9 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
             st = stn
             if ind is not None:                     # the estimated error has been applied
                 t_i, e_i, de_i, dd_i = ind._state
-                ind._state = (t_i, np.zeros_like(e_i), np.zeros_like(de_i), np.zeros_like(dd_i))
+                if adapt.correct == "state":
+                    de_i, dd_i = np.zeros_like(de_i), np.zeros_like(dd_i)
+                ind._state = (t_i, np.zeros_like(e_i), de_i, dd_i)
         elif new is not red:
             st, info = transfer(red, new, st)
         else:
@@ -579,9 +636,11 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
         adapt_wall += dw
         events.append(Adaptation(t=float(st.t), n_added=n_add, n_removed=int(removed.size),
                                  ndof_before=red.ndof, ndof_after=new.ndof, residual=rel,
-                                 direction_outside=float(frac), correction=cnorm, wall=dw, **info))
+                                 direction_outside=float(frac), correction=cnorm, wall=dw,
+                                 correction_scale=scale if corr is not None else 0.0, **info))
         red = new
     stats.update(n_full_residuals=ada.n_full_residuals,
+                 n_energy_evaluations=ada.n_energy_evaluations,
                  n_full_factorizations=ada.n_full_factorizations, n_adaptations=len(events))
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0

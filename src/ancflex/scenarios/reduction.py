@@ -42,8 +42,8 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
 ``indicator_mode``  "reference" (default) | "linear" | "positive" | "absolute" | "drift"
 ``indicator_calibration``  JSON file of an IndicatorCalibration (fitted on other runs; optional)
 ``adapt``           (basis = "vector") table ``{every = 40, max_dof = 60, method = "residual",
-                    time_scale, correct = false, indicator_mode = "absolute", indicator_every,
-                    rtol = 1e-6, drop = "energy"}``: adapt the basis during ``ancflex run`` from the full residual
+                    time_scale, correct = "none", indicator_mode = "absolute", indicator_every,
+                    rtol = 1e-6, drop = "energy", energy_tol}``: adapt the basis during ``ancflex run`` from the full residual
                     (``ancflex.reduction.adaptive``); adaptations go to ``/reduction/adaptations``
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
@@ -182,21 +182,25 @@ def _adapt(t: Table | None):
            "max_dof": t.get("max_dof", int, None, check=at_least(1)),
            "method": t.get("method", str, "residual", choices=_ADAPT_METHODS),
            "time_scale": t.get("time_scale", float, None, check=positive),
-           "correct": t.get("correct", bool, False),
+           "correct": t.get("correct", str, "none", choices=("none", "position", "state")),
            "indicator_mode": t.get("indicator_mode", str, "absolute", choices=_INDICATOR_MODES),
            "indicator_every": t.get("indicator_every", int, None, check=at_least(1)),
            "rtol": t.get("rtol", float, 1e-6,
                          check=lambda v: None if 0.0 < v < 1.0 else f"must lie in (0, 1), got {v}"),
            "drop": t.get("drop", str, "energy", choices=("energy", "adaptive")),
+           "energy_tol": t.get("energy_tol", float, None, check=positive),
            "key": t.path}
     t.finish()
     key = t.path
     if out["time_scale"] is not None and out["method"] != "residual":
         raise ScenarioError(f"{key}.time_scale", 'applies to method = "residual" only')
-    if out["correct"] and out["method"] == "residual":
+    if out["correct"] != "none" and out["method"] == "residual":
         raise ScenarioError(f"{key}.correct", 'applies to method = "newton" or "indicator" only')
     if "indicator_mode" in t.data and out["method"] != "indicator":
         raise ScenarioError(f"{key}.indicator_mode", 'applies to method = "indicator" only')
+    if out["energy_tol"] is not None and out["correct"] == "none":
+        raise ScenarioError(f"{key}.energy_tol", 'guards a state correction: set correct = '
+                            '"state" or "position" too')
     ie = out["indicator_every"]
     if ie is not None and (out["method"] != "indicator" or out["every"] % ie):
         raise ScenarioError(f"{key}.indicator_every", 'applies to method = "indicator" and must '
@@ -429,7 +433,7 @@ def make_adaptive(sc: Scenario, system):
         return AdaptiveBasis(every=a["every"], max_dof=max_dof, method=a["method"],
                              time_scale=a["time_scale"], correct=a["correct"],
                              indicator_mode=a["indicator_mode"], indicator_every=a["indicator_every"],
-                             rtol=a["rtol"], drop=a["drop"])
+                             rtol=a["rtol"], drop=a["drop"], energy_tol=a["energy_tol"])
     except InputError as exc:
         raise ScenarioError(a["key"], str(exc)) from exc
 
