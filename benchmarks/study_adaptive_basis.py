@@ -84,10 +84,30 @@ VARIANTS = {
                                      energy_tol=0.01, drop="adaptive"), None),
     "ind-corr-40-lin-eg": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
                                     indicator_mode="linear", energy_tol=0.01), None),
+    "ind-corr-40-eg2": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                 energy_tol=0.002), None),
+    "ind-corr-40-eg05": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                  energy_tol=0.0005), None),
+    "ind-corr-40-eg05-keep": (21, dict(method="indicator", every=40, indicator_every=8,
+                                       correct="state", energy_tol=0.0005, drop="adaptive"), None),
+    "ind-corr-40-eg05-keep-p24": (24, dict(method="indicator", every=40, indicator_every=8,
+                                           correct="state", energy_tol=0.0005, drop="adaptive"), None),
     "ind-corr-20-eg": (21, dict(method="indicator", every=20, indicator_every=4, correct="state",
                                 energy_tol=0.01), None),
+    "res-static-40-keep-p24": (24, dict(method="residual", every=40, drop="adaptive"), None),
+    "res-static-40-keep-p25": (25, dict(method="residual", every=40, drop="adaptive"), None),
+    "res-static-20-keep": (21, dict(method="residual", every=20, drop="adaptive"), None),
+    "res-static-80-keep": (21, dict(method="residual", every=80, drop="adaptive"), None),
+    "res-dyn-40-keep": (21, dict(method="residual", every=40, time_scale=0.02, drop="adaptive"), None),
+    # beyond the goal (more than 60 DOF): does the adaptive information help at all?
+    "grow-res-static-40": (27, dict(method="residual", every=40, max_dof=200), None),
+    "grow-ind-corr-40-eg": (27, dict(method="indicator", every=40, indicator_every=8,
+                                     correct="state", energy_tol=0.01, max_dof=200), None),
     "fixed60-ecsw": (27, None, 1e-2),
     "res-static-40-ecsw": (21, dict(method="residual", every=40), 1e-2),
+    "res-static-40-keep-ecsw": (21, dict(method="residual", every=40, drop="adaptive"), 1e-2),
+    "ind-corr-40-eg-ecsw": (21, dict(method="indicator", every=40, indicator_every=8, correct="state",
+                                     energy_tol=0.01), 1e-2),
 }
 
 
@@ -109,13 +129,14 @@ def run_variant(name, cfg, sets, ref, T, h=V.H, max_dof=60):
                 from ancflex.reduction.adaptive import rebuild
                 red = rebuild(red, red.T, red.labels, w)
             c0 = time.process_time()
-            sol = simulate(red, (0.0, T), h, rho_inf=V.RHO, progress=False, throw=False)
+            sol = simulate(red, (0.0, T), h, rho_inf=V.RHO, progress=False, throw=False,
+                           compiled=False)          # the Python path, as the adaptive runs
             Q = red.expand(sol.q)
             res = dict(t=sol.t, P=Q[:, idx].reshape(-1, 4, 3), success=sol.success)
             info = dict(wall=sol.stats["wall_time"], cpu=time.process_time() - c0, adapt_wall=0.0,
                         n_adapt=0, added=0, removed=0, ndof=red.ndof, n_full_residuals=0)
         else:
-            ad = AdaptiveBasis(max_dof=max_dof, **opts)
+            ad = AdaptiveBasis(**{"max_dof": max_dof, **opts})
             s = simulate_adaptive(red, (0.0, T), h, ad, rho_inf=V.RHO, point_weights=w)
             res = dict(t=s.t, P=s.q[:, idx].reshape(-1, 4, 3), success=s.success)
             info = dict(wall=s.wall, cpu=s.cpu, adapt_wall=s.adapt_wall, n_adapt=len(s.adaptations),
@@ -123,6 +144,7 @@ def run_variant(name, cfg, sets, ref, T, h=V.H, max_dof=60):
                         removed=int(sum(a.n_removed for a in s.adaptations)),
                         ndof=int(s.ndof.max()), n_full_residuals=s.stats["n_full_residuals"],
                         max_transfer_residual=max([a.position_residual for a in s.adaptations] + [0.0]),
+                        n_corrected=int(sum(a.correction_scale > 0 for a in s.adaptations)),
                         max_correction=max([a.correction for a in s.adaptations] + [0.0]))
     err = V.errors(ref, res, Ts=(min(T, 0.25), T))
     tt, d = S.distance(ref, res)
@@ -157,7 +179,8 @@ def table(path: Path):
             f"{v['n_adapt']} (+{v['added']} / -{v['removed']})" if v else "-")
         w = f"{t['wall']:.1f} ({t['adapt_wall']:.1f})" if t else "-"
         c = f"{t['cpu']:.1f}" if t else "-"
-        print(f"| {name} | {33 + pod} -> {d[next(iter(d))]['max_dof']} | {ve} | {te} | {ad} | {w} | {c} |")
+        mx = (VARIANTS[name][1] or {}).get("max_dof", d[next(iter(d))]["max_dof"])
+        print(f"| {name} | {33 + pod} -> {mx if VARIANTS[name][1] else 33 + pod} | {ve} | {te} | {ad} | {w} | {c} |")
     for name, d in by.items():
         if name == "full":
             for c, r in d.items():
