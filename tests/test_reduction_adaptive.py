@@ -154,6 +154,7 @@ def test_bad_arguments():
     for kw, word in ((dict(every=0), "every"), (dict(method="x"), "method"),
                      (dict(max_dof=0), "max_dof"), (dict(time_scale=1.0, method="newton"), "time_scale"),
                      (dict(correct="state"), "correct"), (dict(method="newton", correct="yes"), "correct"), (dict(drop="all"), "drop"),
+                     (dict(method="newton", stable_only=True), "stable_only"),
                      (dict(method="indicator", every=10, indicator_every=3), "indicator_every")):
         with pytest.raises(InputError, match=word):
             AdaptiveBasis(**kw)
@@ -208,6 +209,7 @@ def test_adaptations_are_events_in_results(tmp_path, snapshots):
     ("adapt = {max_dof = 10}\n", "reduction.adapt.max_dof"),
     ('adapt = {drop = "all"}\n', "reduction.adapt.drop"),
     ('adapt = {method = "newton", energy_tol = 0.01}\n', "reduction.adapt.energy_tol"),
+    ('adapt = {method = "newton", stable_only = true}\n', "reduction.adapt.stable_only"),
     ("adapt = 3\n", "reduction.adapt"),
 ])
 def test_bad_adapt_keys_are_named(tmp_path, table, key):
@@ -243,3 +245,19 @@ def test_energy_guard_accepts_energy_neutral_and_rejects_energy_changing_correct
     assert _energy_guard(red, st, {"dq": up}, 0.01) == 1.0
     assert _energy_guard(red, st, {"dq": 2.5 * up}, 0.01) == 0.5        # 1.5 tol -> half: 0.75
     assert _energy_guard(red, st, {"dq": 10 * up}, 0.01) == 0.0
+
+
+def test_stability_check_of_stable_only(training):
+    """The tangent with the boundary held is positive definite at the flat reference and
+    indefinite for a uniformly compressed plate (10 % in-plane: the membrane buckles)."""
+    from ancflex.reduction.adaptive import _Adapter
+    model, _ = _plate(2)
+    red = reduce_vector(model, boundary=SEED, modes=2, vector=[VectorPOD(training, n_vectors=6)])
+    ada = _Adapter(red, AdaptiveBasis(method="indicator", correct="state", stable_only=True))
+    z = np.zeros(red.ndof)
+    ref = State(t=0.0, q=red.e_ref.copy(), v=z, a=z, lam=np.zeros(3), extra={"acc": z})
+    assert ada.stable(red, ref)
+    comp = _rigid(model, 0.9 * np.eye(3), (0.0, 0.0, 0.0))     # affine: in the span exactly
+    assert red.span_residual(comp) < 1e-10
+    st = State(t=0.0, q=red.project(comp), v=z, a=z, lam=np.zeros(3), extra={"acc": z})
+    assert not ada.stable(red, st)

@@ -100,6 +100,11 @@ class AdaptiveBasis:
         energy (the full and the reduced model both conserve energy up to the integrator's
         dissipation, so a correction that changes it is not the true error), else none (the
         direction is still added). ``None`` (default): no guard.
+    stable_only : bool
+        Apply a state correction only while the full tangent with the boundary held is
+        positive definite (dense Cholesky of ``K_ii``, one full tangent per adaptation): the
+        linearised error equation behind the correction is a model of the error only about a
+        stable state (docs/falling_plate_study.md 5.3). Default False.
     drop : ``"energy"`` | ``"adaptive"``
         Which columns may go when the basis is full: every vector column (POD and earlier
         adaptive directions, least energy first; default) or earlier adaptive directions only
@@ -109,7 +114,8 @@ class AdaptiveBasis:
     def __init__(self, every: int = 40, max_dof: int = 60, method: str = "residual", *,
                  time_scale: float | None = None, correct: bool | str = "none",
                  indicator_mode: str = "absolute", indicator_every: int | None = None,
-                 rtol: float = 1e-6, drop: str = "energy", energy_tol: float | None = None):
+                 rtol: float = 1e-6, drop: str = "energy", energy_tol: float | None = None,
+                 stable_only: bool = False):
         if drop not in ("energy", "adaptive"):
             raise InputError(f"AdaptiveBasis: drop must be 'energy' or 'adaptive', got {drop!r}")
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
@@ -154,6 +160,9 @@ class AdaptiveBasis:
         if energy_tol is not None and correct == "none":
             raise InputError("AdaptiveBasis: energy_tol guards a state correction; set correct too")
         self.energy_tol = None if energy_tol is None else float(energy_tol)
+        if stable_only and correct == "none":
+            raise InputError("AdaptiveBasis: stable_only gates a state correction; set correct too")
+        self.stable_only = bool(stable_only)
 
     def describe(self) -> str:
         s = f"adaptive basis: method {self.method}, every {self.every} steps, max {self.max_dof} DOF"
@@ -165,6 +174,8 @@ class AdaptiveBasis:
             s += f", {self.correct} corrected"
         if self.energy_tol is not None:
             s += f" (energy guard {self.energy_tol:g})"
+        if self.stable_only:
+            s += " (only while the tangent is positive definite)"
         if self.drop != "energy":
             s += ", only adaptive directions dropped"
         return s
@@ -173,7 +184,8 @@ class AdaptiveBasis:
         return {"every": self.every, "max_dof": self.max_dof, "method": self.method,
                 "time_scale": self.time_scale, "correct": self.correct,
                 "indicator_mode": self.indicator_mode, "indicator_every": self.indicator_every,
-                "rtol": self.rtol, "drop": self.drop, "energy_tol": self.energy_tol}
+                "rtol": self.rtol, "drop": self.drop, "energy_tol": self.energy_tol,
+                "stable_only": self.stable_only}
 
 
 @dataclass
@@ -328,6 +340,7 @@ class _Adapter:
         self.n_full_residuals = 0
         self.n_full_factorizations = 0
         self.n_energy_evaluations = 0
+        self.n_stability_checks = 0
         mask = np.ones(m.ndof, dtype=bool)
         mask[red.boundary_full_dofs] = False
         self.idof = np.flatnonzero(mask)
@@ -350,6 +363,21 @@ class _Adapter:
         self.n_full_residuals += 1
         fref = max(float(np.linalg.norm(m.external_force(st.t, q, v))), 1e-300)
         return r, q, v, Cq, float(np.linalg.norm(r)) / fref
+
+    def stable(self, red, st: State) -> bool:
+        """Is the full tangent ``K(q)`` with the boundary held positive definite (no
+        compressed, buckling membrane directions)? Dense Cholesky of ``K_ii``."""
+        m = self.model
+        q, v = red.expand(st.q), red.expand(st.v)
+        K, _ = m.force_jacobians(st.t, q, v)
+        i = self.idof
+        Kii = sp.csr_array(K)[i][:, i].toarray()
+        self.n_stability_checks += 1
+        try:
+            np.linalg.cholesky(0.5 * (Kii + Kii.T))
+        except np.linalg.LinAlgError:
+            return False
+        return True
 
     def static_response(self, r):
         i = self.idof
@@ -592,6 +620,8 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
             new = rebuild(red, T_new, labels, point_weights)
         # state correction (hybrid): applied in full coordinates, then transferred
         cnorm = 0.0
+        if corr is not None and adapt.stable_only and not ada.stable(red, st):
+            corr = None                                  # linear error model not trusted here
         scale = 1.0 if corr is not None else 0.0
         if corr is not None and adapt.energy_tol is not None:
             scale = _energy_guard(red, st, corr, adapt.energy_tol)
@@ -641,6 +671,7 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
         red = new
     stats.update(n_full_residuals=ada.n_full_residuals,
                  n_energy_evaluations=ada.n_energy_evaluations,
+                 n_stability_checks=ada.n_stability_checks,
                  n_full_factorizations=ada.n_full_factorizations, n_adaptations=len(events))
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0

@@ -43,8 +43,10 @@ Keys (every one optional; see ``docs/reduction.md``, section "Scenarios")
 ``indicator_calibration``  JSON file of an IndicatorCalibration (fitted on other runs; optional)
 ``adapt``           (basis = "vector") table ``{every = 40, max_dof = 60, method = "residual",
                     time_scale, correct = "none", indicator_mode = "absolute", indicator_every,
-                    rtol = 1e-6, drop = "energy", energy_tol}``: adapt the basis during ``ancflex run`` from the full residual
-                    (``ancflex.reduction.adaptive``); adaptations go to ``/reduction/adaptations``
+                    rtol = 1e-6, drop = "energy", energy_tol, stable_only = false}``: adapt
+                    the basis during ``ancflex run`` from the full residual
+                    (``ancflex.reduction.adaptive``, docs/reduction.md 7.6); the adaptations
+                    go to ``/reduction/adaptations`` of results.h5
 
 An empty ``[reduction]`` table counts as absent (as an empty ``[dynamics]`` does): write at
 least one key (``enabled = true`` for all defaults).
@@ -189,6 +191,7 @@ def _adapt(t: Table | None):
                          check=lambda v: None if 0.0 < v < 1.0 else f"must lie in (0, 1), got {v}"),
            "drop": t.get("drop", str, "energy", choices=("energy", "adaptive")),
            "energy_tol": t.get("energy_tol", float, None, check=positive),
+           "stable_only": t.get("stable_only", bool, False),
            "key": t.path}
     t.finish()
     key = t.path
@@ -200,6 +203,9 @@ def _adapt(t: Table | None):
         raise ScenarioError(f"{key}.indicator_mode", 'applies to method = "indicator" only')
     if out["energy_tol"] is not None and out["correct"] == "none":
         raise ScenarioError(f"{key}.energy_tol", 'guards a state correction: set correct = '
+                            '"state" or "position" too')
+    if out["stable_only"] and out["correct"] == "none":
+        raise ScenarioError(f"{key}.stable_only", 'gates a state correction: set correct = '
                             '"state" or "position" too')
     ie = out["indicator_every"]
     if ie is not None and (out["method"] != "indicator" or out["every"] % ie):
@@ -433,7 +439,8 @@ def make_adaptive(sc: Scenario, system):
         return AdaptiveBasis(every=a["every"], max_dof=max_dof, method=a["method"],
                              time_scale=a["time_scale"], correct=a["correct"],
                              indicator_mode=a["indicator_mode"], indicator_every=a["indicator_every"],
-                             rtol=a["rtol"], drop=a["drop"], energy_tol=a["energy_tol"])
+                             rtol=a["rtol"], drop=a["drop"], energy_tol=a["energy_tol"],
+                             stable_only=a["stable_only"])
     except InputError as exc:
         raise ScenarioError(a["key"], str(exc)) from exc
 
