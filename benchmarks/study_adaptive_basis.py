@@ -159,6 +159,28 @@ def run_variant(name, cfg, sets, ref, T, h=V.H, max_dof=60):
                 **info)
 
 
+def full_run_modified(cfg, T, h, out: Path, snap_dt=2e-3) -> dict:
+    """As study_vector_reduction.full_run, with modified Newton (same solution to the Newton
+    tolerance, much cheaper on 8x8); cached separately."""
+    import h5py
+
+    from ancflex.reduction.vector import save_snapshot_set
+    p = out / "snapshots" / f"{cfg.label().replace(' ', '_')}_h{h:g}_T{T:g}_modified.h5"
+    if not p.exists():
+        model, body = S.build(cfg)
+        idx = S.corner_dofs(model, body)
+        sol = simulate(model, (0.0, T), h, rho_inf=V.RHO, progress=False, newton="modified")
+        every = max(1, int(round(snap_dt / h)))
+        save_snapshot_set(p, sol.q[::every], t=sol.t[::every],
+                          attrs={"wall": sol.stats["wall_time"], "label": cfg.label(), "h": h})
+        with h5py.File(p, "a") as f:
+            f.create_dataset("t_all", data=sol.t)
+            f.create_dataset("P", data=sol.q[:, idx].reshape(-1, 4, 3))
+    with h5py.File(p, "r") as f:
+        return dict(t=f["t_all"][()], P=f["P"][()], wall=float(f.attrs["wall"]), path=p,
+                    ndof=int(f["q"].shape[1]), success=True)
+
+
 def _fmt(x):
     return "-" if x is None else ("> 100 %" if x > 1 else f"{100 * x:.1f} %")
 
@@ -201,6 +223,8 @@ def main(argv=None):
     ap.add_argument("--train", default="", help="comma list of training labels (default all five)")
     ap.add_argument("--out", default="out/adaptive")
     ap.add_argument("--time-full", action="store_true", help="also time the full run of each case")
+    ap.add_argument("--full-newton", default="full", choices=("full", "modified"),
+                    help="Newton of the full (reference and training) runs; 'modified' for 8x8")
     ap.add_argument("--table", action="store_true", help="print the markdown table of the stored rows")
     a = ap.parse_args(argv)
     if a.table:
@@ -209,10 +233,15 @@ def main(argv=None):
     snap = Path("out/vector")
     cfgs = V.train_configs(n)
     labels = a.train.split(",") if a.train else list(cfgs)
-    tr = {k: V.full_run(cfgs[k], 0.5, V.H_TRAIN, snap) for k in labels}
+    fr = V.full_run if a.full_newton == "full" else full_run_modified
+    if a.full_newton != "full":
+        snap = Path(a.out)
+    tr = {k: fr(cfgs[k], 0.5, V.H_TRAIN, snap) for k in labels}
     sets = load_snapshot_sets([r["path"] for r in tr.values()])
     cases = {"valid": V.valid_config(n), "test": S.Config(n)}
-    refs = {c: V.full_run(cases[c], 0.5, V.H, snap) for c in a.cases.split(",")}
+    refs = {c: fr(cases[c], 0.5, V.H, snap) for c in a.cases.split(",")}
+    walls = ", ".join(f"{k} {r['wall']:.0f} s" for k, r in tr.items())
+    print(f"full runs ready ({walls})", flush=True)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"adaptive_{n}x{n}_T{T:g}.json"
