@@ -33,7 +33,10 @@ and the Kronecker modes are never touched, so every rigid motion stays exact. To
 never the one just added) with the least **energy over the last segment** are removed:
 ``E_j = sum_k (dxi_j(t_k)^2 + K0_jj xi_j(t_k)^2)`` over the segment's states (twice the
 kinetic plus the reference-stiffness potential energy of that coordinate alone; ``K0_jj`` the
-diagonal of ``T^T K_0 T``).
+diagonal of ``T^T K_0 T``); ``drop="adaptive"`` keeps the training POD and drops earlier
+adaptive directions only. A state correction can be guarded (``energy_tol``: scaled down or
+rejected when it changes the full model's total energy; ``stable_only``: applied only while
+the full tangent is positive definite).
 
 State transfer at a basis change (:func:`transfer`): every quantity (positions, velocities,
 accelerations, the generalized-alpha pseudo-acceleration) is mapped by the projection of the
@@ -533,7 +536,6 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
     first = True
     success, message = True, ""
     t = float(t0)
-    n_adapt_counter = 0
     ni = 0
     for i in range(len(red.labels)):
         if red.labels[i].startswith("adapt"):
@@ -661,7 +663,6 @@ def simulate_adaptive(red, t_span, h: float, adapt: AdaptiveBasis, *, writer=Non
         else:
             info = {"position_residual": 0.0, "velocity_residual": 0.0, "kinetic_energy_change": 0.0}
         carry = st
-        n_adapt_counter += 1
         dw = time.perf_counter() - wa
         adapt_wall += dw
         events.append(Adaptation(t=float(st.t), n_added=n_add, n_removed=int(removed.size),
