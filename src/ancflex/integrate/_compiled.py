@@ -365,13 +365,22 @@ def _band_dot(Ab, bw, x, z):
     return tot
 
 
-@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, inline='always')
 def _kron_matvec(sysd, which, x, y, alpha):
     """``y += alpha * (S ⊗ I_dim) x`` with ``S`` the scalar band ``sysd[9 + which]`` (0: the
-    mass, 1: K_c); half the work of the full band, contiguous inner loop."""
-    Sb = sysd[9] if which == 0 else sysd[10]
-    bws = int(sysd[8][3])
-    d = int(sysd[8][4])
+    mass, 1: K_c); half the work of the full band, contiguous inner loop.  (Inlined: only
+    the one band is handed to the compiled call, not the whole description tuple, whose
+    reference counts cost more than the product itself at a few dozen coordinates.)"""
+    ray = sysd[8]
+    if which == 0:
+        _kron_mv(sysd[9], int(ray[3]), int(ray[4]), x, y, alpha)
+    else:
+        _kron_mv(sysd[10], int(ray[3]), int(ray[4]), x, y, alpha)
+
+
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _kron_mv(Sb, bws, d, x, y, alpha):
+    """``y += alpha * (S ⊗ I_d) x``, ``S`` in scalar band storage ``Sb`` of width ``bws``."""
     ns = Sb.shape[0]
     if d == 1:                # a dense (vector) reduced matrix: contiguous, vectorised rows
         for s_ in range(ns):
@@ -383,6 +392,35 @@ def _kron_matvec(sysd, which, x, y, alpha):
                 acc += row[t] * xs[t]
             y[s_] += alpha * acc
         return
+    if d == 2:                # planar cables: both components in one pass over the row
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            t1 = min(ns, s_ + bws + 1)
+            a0 = 0.0
+            a1 = 0.0
+            for t in range(t0, t1):
+                c = Sb[s_, bws + t - s_]
+                a0 += c * x[2 * t]
+                a1 += c * x[2 * t + 1]
+            y[2 * s_] += alpha * a0
+            y[2 * s_ + 1] += alpha * a1
+        return
+    if d == 3:
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            t1 = min(ns, s_ + bws + 1)
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for t in range(t0, t1):
+                c = Sb[s_, bws + t - s_]
+                a0 += c * x[3 * t]
+                a1 += c * x[3 * t + 1]
+                a2 += c * x[3 * t + 2]
+            y[3 * s_] += alpha * a0
+            y[3 * s_ + 1] += alpha * a1
+            y[3 * s_ + 2] += alpha * a2
+        return
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
         t1 = min(ns, s_ + bws + 1)
@@ -393,12 +431,18 @@ def _kron_matvec(sysd, which, x, y, alpha):
             y[s_ * d + i] += alpha * acc
 
 
-@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, inline='always')
 def _kron_dot(sysd, which, x, z):
-    """``z^T (S ⊗ I_dim) x``."""
-    Sb = sysd[9] if which == 0 else sysd[10]
-    bws = int(sysd[8][3])
-    d = int(sysd[8][4])
+    """``z^T (S ⊗ I_dim) x`` (inlined, see :func:`_kron_matvec`)."""
+    ray = sysd[8]
+    if which == 0:
+        return _kron_dt(sysd[9], int(ray[3]), int(ray[4]), x, z)
+    return _kron_dt(sysd[10], int(ray[3]), int(ray[4]), x, z)
+
+
+@njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
+def _kron_dt(Sb, bws, d, x, z):
+    """``z^T (S ⊗ I_d) x``."""
     ns = Sb.shape[0]
     tot = 0.0
     if d == 1:
@@ -410,6 +454,35 @@ def _kron_dot(sysd, which, x, z):
             for t in range(row.size):
                 acc += row[t] * xs[t]
             tot += z[s_] * acc
+        return tot
+    if d == 2:
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            t1 = min(ns, s_ + bws + 1)
+            a0 = 0.0
+            a1 = 0.0
+            for t in range(t0, t1):
+                c = Sb[s_, bws + t - s_]
+                a0 += c * x[2 * t]
+                a1 += c * x[2 * t + 1]
+            tot += z[2 * s_] * a0
+            tot += z[2 * s_ + 1] * a1
+        return tot
+    if d == 3:
+        for s_ in range(ns):
+            t0 = max(0, s_ - bws)
+            t1 = min(ns, s_ + bws + 1)
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for t in range(t0, t1):
+                c = Sb[s_, bws + t - s_]
+                a0 += c * x[3 * t]
+                a1 += c * x[3 * t + 1]
+                a2 += c * x[3 * t + 2]
+            tot += z[3 * s_] * a0
+            tot += z[3 * s_ + 1] * a1
+            tot += z[3 * s_ + 2] * a2
         return tot
     for s_ in range(ns):
         t0 = max(0, s_ - bws)
@@ -796,14 +869,19 @@ def run_chunk(t0, q0, v0, a0, acc0, lam0, h, modified, ts, X, XD, AMP, sysd, cab
     ``RES`` the constraint residuals, ``NIT`` the Newton iterations, ``E`` the energies."""
     K = ts.size
     for k in range(K):
+        # the attempt of step k (attempt() inlined here: one call level less per step)
         if k == 0:
-            st = attempt(t0, q0, v0, a0, acc0, lam0, h, modified, X[0], XD[0], AMP[0], sysd,
-                         cab, ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, Q[0],
-                         V[0], AA[0], ACC[0], LAM[0], info)
+            tk, qk, vk, ak, acck, lamk = t0, q0, v0, a0, acc0, lam0
         else:
-            st = attempt(ts[k - 1], Q[k - 1], V[k - 1], AA[k - 1], ACC[k - 1], LAM[k - 1], h,
-                         modified, X[k], XD[k], AMP[k], sysd, cab, ten, bw, cd, free, prm, A,
-                         LU, diagA, fac, cnt, ws, wm, Q[k], V[k], AA[k], ACC[k], LAM[k], info)
+            tk, qk, vk, ak, acck, lamk = ts[k - 1], Q[k - 1], V[k - 1], AA[k - 1], ACC[k - 1], \
+                LAM[k - 1]
+        st = _newton(tk, qk, vk, ak, acck, lamk, h, modified, X[k], XD[k], AMP[k], sysd, cab,
+                     ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, Q[k], V[k], AA[k],
+                     ACC[k], LAM[k], info)
+        if modified and not (st == OK or st == SINGULAR or fac[2] != 0.0):
+            st = _newton(tk, qk, vk, ak, acck, lamk, h, False, X[k], XD[k], AMP[k], sysd,
+                         cab, ten, bw, cd, free, prm, A, LU, diagA, fac, cnt, ws, wm, Q[k],
+                         V[k], AA[k], ACC[k], LAM[k], info)
         if st != OK:
             return k, st
         RES[k, 0] = info[5]

@@ -186,19 +186,19 @@ def advance(integ, max_steps: int) -> Chunk | None:
         if te[1].time <= integ.t_bound:
             t_stop = te[1].time
     h = integ.h
-    ts = []
-    t = st.t
+    # the ordinary steps of Integrator.step: t_k = t0 + k h (as there), while the step
+    # before does not reach the stop time (vectorised: the same floating-point values)
     k0 = integ._grid_k
-    while len(ts) < max_steps:          # the ordinary steps of Integrator.step
-        remaining = t_stop - t
-        if h >= remaining * (1.0 - 1e-12) or remaining - h < STOP_SNAP * h:
-            break
-        t = integ._grid_t0 + (k0 + len(ts) + 1) * h    # t0 + k h, as Integrator.step
-        ts.append(t)
-    if not ts:
+    ts = integ._grid_t0 + (k0 + np.arange(1, max_steps + 1)) * h
+    t_prev = np.empty(max_steps)
+    t_prev[0] = st.t
+    t_prev[1:] = ts[:-1]
+    remaining = t_stop - t_prev
+    stop = (h >= remaining * (1.0 - 1e-12)) | (remaining - h < STOP_SNAP * h)
+    K = int(np.argmax(stop)) if stop.any() else max_steps
+    if K == 0:
         return None
-    ts = np.array(ts)
-    K = ts.size
+    ts = ts[:K]
     cons = crt.cons
     m = cons.cd.size
     if cons.constant or m == 0:
@@ -210,8 +210,9 @@ def advance(integ, max_steps: int) -> Chunk | None:
             X[k], XD[k] = crt.targets(ts[k])
     nl = len(crt.desc.amplitudes)
     AMP = np.empty((K, nl))
-    for k in range(K):
-        AMP[k] = crt.amplitudes(ts[k]) if nl else AMP[k]
+    if nl:
+        for k in range(K):
+            AMP[k] = crt.amplitudes(ts[k])
     want_energy = bool(crt.desc.has_energy and getattr(integ.system, "energy", None) is not None)
     events = integ.state_events
     snap = ((crt.A.copy(), crt.LU.copy(), crt.diagA.copy(), crt.fac.copy())

@@ -574,23 +574,29 @@ class Integrator:
 
 # --------------------------------------------------------------------------- driver
 class _Recorder:
+    """Accepted steps of a run: single steps (``add``) and compiled chunks (``add_block``)
+    are kept as blocks of rows and stacked once at the end (:meth:`arrays`), so a chunk of
+    steps costs a few array references, not a Python object per row."""
+
     def __init__(self, energy_fn):
         self.energy_fn = energy_fn
-        self.t, self.q, self.v, self.a, self.lam = [], [], [], [], []
-        self.c, self.cv, self.e, self.h = [], [], [], []
+        self.blocks: list[tuple] = []     # (t, q, v, a, lam, c, cv, e, h), rows in order
+        self.rows: list[tuple] = []       # single steps not yet stacked into a block
 
     def add(self, st: State) -> float:
         e = float(self.energy_fn(st.q, st.v)) if self.energy_fn is not None else float("nan")
-        self.t.append(st.t)
-        self.q.append(st.q.copy())
-        self.v.append(st.v.copy())
-        self.a.append(st.a.copy())
-        self.lam.append(st.lam.copy())
-        self.c.append(st.constraint_residual)
-        self.cv.append(st.velocity_constraint_residual)
-        self.e.append(e)
-        self.h.append(st.h)
+        self.rows.append((st.t, st.q.copy(), st.v.copy(), st.a.copy(), st.lam.copy(),
+                          st.constraint_residual, st.velocity_constraint_residual, e, st.h))
         return e
+
+    def _flush_rows(self) -> None:
+        if not self.rows:
+            return
+        rows, self.rows = self.rows, []
+        t, q, v, a, lam, c, cv, e, h = zip(*rows)
+        self.blocks.append((np.array(t, dtype=float), np.array(q), np.array(v), np.array(a),
+                            list(lam), np.array(c, dtype=float), np.array(cv, dtype=float),
+                            np.array(e, dtype=float), np.array(h, dtype=float)))
 
     def add_block(self, blk) -> np.ndarray:
         """Rows of a compiled chunk (``GeneralizedAlpha.advance``); returns the energies."""
@@ -600,16 +606,41 @@ class _Recorder:
             e = np.array([float(self.energy_fn(q, v)) for q, v in zip(blk.q, blk.v)])
         else:
             e = np.full(len(blk), np.nan)
-        self.t.extend(blk.t.tolist())
-        self.q.extend(blk.q)
-        self.v.extend(blk.v)
-        self.a.extend(blk.a)
-        self.lam.extend(blk.lam)
-        self.c.extend(blk.constraint_residual.tolist())
-        self.cv.extend(blk.velocity_constraint_residual.tolist())
-        self.e.extend(e.tolist())
-        self.h.extend([blk.h] * len(blk))
+        self._flush_rows()
+        self.blocks.append((np.asarray(blk.t, dtype=float), blk.q, blk.v, blk.a, blk.lam,
+                            np.asarray(blk.constraint_residual, dtype=float),
+                            np.asarray(blk.velocity_constraint_residual, dtype=float),
+                            np.asarray(e, dtype=float), np.full(len(blk), float(blk.h))))
         return e
+
+    def arrays(self) -> dict:
+        """The stacked rows: ``t, q, v, a, c, cv, e, h`` and ``lam`` (NaN-padded to the
+        widest active set) with ``n_active``."""
+        self._flush_rows()
+        B = self.blocks
+        out = {k: np.concatenate([b[i] for b in B]) if B else np.zeros(0)
+               for i, k in ((0, "t"), (5, "c"), (6, "cv"), (7, "e"), (8, "h"))}
+        for i, k in ((1, "q"), (2, "v"), (3, "a")):
+            out[k] = np.concatenate([b[i] for b in B]) if B else np.zeros((0, 0))
+        widths = []
+        for b in B:
+            lam = b[4]
+            widths.append(np.full(len(lam), lam.shape[1], dtype=int) if isinstance(lam, np.ndarray)
+                          else np.array([r.size for r in lam], dtype=int))
+        n_active = np.concatenate(widths) if widths else np.zeros(0, dtype=int)
+        m_max = int(n_active.max()) if n_active.size else 0
+        parts = []
+        for b in B:
+            lam = b[4]
+            if isinstance(lam, np.ndarray) and lam.shape[1] == m_max:
+                parts.append(lam)
+            elif isinstance(lam, np.ndarray):
+                parts.append(_pad(list(lam), m_max))
+            else:
+                parts.append(_pad(lam, m_max))
+        out["lam"] = np.concatenate(parts) if parts else np.zeros((0, 0))
+        out["n_active"] = n_active
+        return out
 
 
 _CONTROLLER: list = [None, -1]
@@ -804,16 +835,15 @@ def simulate(system: MechanicalSystem, t_span: tuple[float, float], h: float, *,
             status = 1 if integ.terminated_by_event else 0
         message = integ.message if status == -1 else STATUS_MESSAGES[status]
         stats = integ.stats
-        stats["max_constraint_residual"] = float(np.max(rec.c))
-        stats["max_velocity_constraint_residual"] = float(np.max(rec.cv))
+        R = rec.arrays()
+        stats["max_constraint_residual"] = float(np.max(R["c"]))
+        stats["max_velocity_constraint_residual"] = float(np.max(R["cv"]))
         stats["wall_time"] = time.perf_counter() - wall0
-        m_max = max([r.size for r in rec.lam] + [0])
-        energy = np.array(rec.e) if energy_fn is not None else None
+        energy = R["e"] if energy_fn is not None else None
         solution = Solution(
-            t=np.array(rec.t), q=np.array(rec.q), v=np.array(rec.v), a=np.array(rec.a),
-            lam=_pad(rec.lam, m_max), n_active=np.array([r.size for r in rec.lam], dtype=int),
-            constraint_residual=np.array(rec.c), velocity_constraint_residual=np.array(rec.cv),
-            energy=energy, h=np.array(rec.h), events=list(integ.events_fired), status=status,
+            t=R["t"], q=R["q"], v=R["v"], a=R["a"], lam=R["lam"], n_active=R["n_active"],
+            constraint_residual=R["c"], velocity_constraint_residual=R["cv"],
+            energy=energy, h=R["h"], events=list(integ.events_fired), status=status,
             message=message, success=status >= 0, stats=stats)
         for ob in observers:
             if hasattr(ob, "finish"):
