@@ -217,7 +217,7 @@ class StringNet:
         y[6 * nn + 5] = -V0 * M_BODY / self.mb
         return y
 
-    def run(self, offset: float, after: float, n_out: int = 400, dt: float = 5e-6,
+    def run(self, offset: float, after: float, n_out: int = 2000, dt: float = 5e-6,
             method: str = "verlet"):
         """Integrate ``after`` seconds past the first contact: ``method = "verlet"`` (velocity
         Verlet, fixed step ``dt``: symplectic, one force evaluation per step; ``dt`` = 5 us is
@@ -297,11 +297,13 @@ def summarise(rows, offset, R, wall, note):
     out["x_end"] = float(x[-1])
     out["height_end"] = float(z[-1] - low[-1])
     out["in_contact_end"] = bool(on[-1])
-    out["outcome"] = ("caught (on the cable)" if on[-1] and z[-1] - low[-1] > -R
-                      else "slid off, fell through the mesh" if z[-1] < low[-1]
-                      else "off the cable")
+    # below the net's lowest point at the end: through the mesh (the cell is 20 diameters
+    # wide); otherwise held (on the cable, or between two bounces on it)
+    out["outcome"] = ("fell through the mesh" if z[-1] < low[-1]
+                      else "held on the cable" if on[-1] or out["last_contact"] > t[-1] - 0.005
+                      else "above the net, off the cable")
     # sideways offset at a few times after contact
-    tc = out["first_contact"]
+    tc = out["first_contact"] if touched.size else 0.005 / V0   # (the geometric first touch)
     out["x_at"] = {dt: float(np.interp(tc + dt, t, x)) for dt in (0.01, 0.02, 0.04, 0.06, 0.08)}
     out["w_at"] = {dt: float(np.interp(tc + dt, t, w)) for dt in (0.01, 0.02, 0.04, 0.06, 0.08)}
     return out
