@@ -4,7 +4,7 @@
 
 Runs the robot with growth 6, ``new_foot_lock = "landing"``, ``latched_push = 0.1``,
 ``latch_delay = 0.8`` (release of A and lock of B at 2.35779 s) four ways: with the step
-doubled back after every 4 good steps (the default), with ``regrow_check=True`` (doubled back
+doubled back after every 4 good steps (``regrow_check=False``), with ``regrow_check=True`` (the default; doubled back
 only when the local error estimate allows it), with the step regrown only after 50 good steps
 (``ancflex.integrate.base.STEP_GROW_AFTER``), with ``rho_inf = 0.7``; prints the largest
 energy, the energy-balance residual and the rejected steps, and draws energy, the released end's slope acceleration, the step size and the length
@@ -51,8 +51,8 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(4, 1, figsize=(8, 9.5), sharex=True)
-    labels = {"unguarded": "default: step doubled after every 4 good steps",
-              "default": "regrow_check: doubled only when the error estimate allows it"}
+    labels = {"unguarded": "regrow_check=False: step doubled after every 4 good steps",
+              "default": "regrow_check (default): doubled only when the error estimate allows it"}
     for (mode, st) in (("unguarded", "r-"), ("default", "b--")):
         sol, t_rel = res[mode]
         t = (sol.t - t_rel) * 1e3

@@ -247,7 +247,19 @@ def test_walking_run_keeps_limits_and_energy(walking):
     assert abs(eb["residual_relative"]) < 0.02, eb
 
 
-def test_walking_run_is_the_one_before_the_refactoring(walking):
+@pytest.fixture(scope="module")
+def walking_recorded():
+    """The walking run with the step control the reference was recorded with: the step doubled
+    back after every 4 good steps (``regrow_check=False``; the default checks a local error
+    estimate first since issue 12 and moves this run's first landing by 3e-6 s)."""
+    from ancflex.reproduce.robot import wrist_report
+    cfg = FlippingRobot(growth_rate=4.0, t_end=3.25)
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False,
+                                                   integrator_options={"regrow_check": False})
+    return cfg, m, ctl, sol, rows, wrist_report(ctl, rows, cfg)
+
+
+def test_walking_run_is_the_one_before_the_refactoring(walking_recorded):
     """The robot built from the library parts (constraints/drives, floor_contact,
     control/sampled, constraints/latch_rules) and read from examples/flipping_robot.toml
     reproduces the run of the monolithic robot.py it replaced (commit 6881795, reference in
@@ -257,7 +269,7 @@ def test_walking_run_is_the_one_before_the_refactoring(walking):
     from pathlib import Path
     root = Path(__file__).resolve().parent
     ref = json.loads((root / "data" / "robot_walking_reference.json").read_text())
-    cfg, m, ctl, sol, rows, wrist = walking
+    cfg, m, ctl, sol, rows, wrist = walking_recorded
     assert FlippingRobot.from_scenario(root.parent / "examples" / "flipping_robot.toml",
                                        **ref["config"]) == cfg
     assert [e["event"] for e in ctl.log] == [e["event"] for e in ref["events"]]

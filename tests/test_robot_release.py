@@ -11,8 +11,7 @@ def test_release_of_a_pushed_arch_keeps_the_energy_balance():
     from ancflex.reproduce.robot import FlippingRobot, energy_balance, simulate_robot
     cfg = FlippingRobot(growth_rate=6.0, t_end=2.40, new_foot_lock="landing", latched_push=0.1,
                         latch_delay=0.8)
-    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False,
-                                                   integrator_options={"regrow_check": True})
+    m, ctl, body, info, sol, rows = simulate_robot(cfg, progress=False)   # regrow_check: default
     assert sol.success, sol.message
     t_rel = [e["t"] for e in ctl.log if e["event"] == "release"][0]
     k = int(np.argmin(np.abs(sol.t - t_rel)))

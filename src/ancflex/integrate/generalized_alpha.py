@@ -96,7 +96,7 @@ from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weight
 
 #: Default spectral radius at infinity (mild high-frequency damping).
 DEFAULT_RHO_INF = 0.8
-#: With ``regrow_check=True``, after a step-size reduction the step is doubled back only when
+#: With ``regrow_check=True`` (the default), after a step-size reduction the step is doubled back only when
 #: the Newmark-type local error estimate of the doubled step, ``8 h^2 |beta - 1/6| |a_{n+1} -
 #: a_n|``, is below ``GROW_ATOL + GROW_RTOL |q|`` in every coordinate (issue 12: a step
 #: regrown while a released end still rang converged to a spurious solution, docs/robot.md).
@@ -147,9 +147,10 @@ class GeneralizedAlpha(Integrator):
     regrow_check : bool
         After a step-size reduction, double the step back only when the local error estimate
         of the doubled step allows it (``GROW_RTOL``, ``GROW_ATOL``; see :meth:`_may_grow`).
-        Default ``False``: doubled after every ``STEP_GROW_AFTER`` good steps, as before.
-        Recommended for runs with hard releases (a clamped, bent end let go: docs/robot.md,
-        "The spikes after a release").
+        Default ``True``.  ``False``: doubled after every ``STEP_GROW_AFTER`` good steps (the
+        behaviour before issue 12), which after a hard release (a clamped, bent end let go)
+        can accept a step whose Newton iteration converged to a spurious root
+        (docs/robot.md, "The spikes after a release").
     compiled : {'auto', True, False}
         Run the Newton iteration in compiled code (:mod:`ancflex.integrate._compiled`, same
         algorithm and tolerances) when the system has a compiled description: 'auto' (default)
@@ -190,7 +191,7 @@ class GeneralizedAlpha(Integrator):
 
     def __init__(self, system, t0, t_bound, h, *, rho_inf: float = DEFAULT_RHO_INF,
                  start: str = "perturbed", eliminate_fixed: bool = True,
-                 compiled: bool | str = "auto", regrow_check: bool = False,
+                 compiled: bool | str = "auto", regrow_check: bool = True,
                  sparse_solve: str = "auto",
                  pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
                  pcg_wtol: float = PCG_WTOL, **options):

@@ -817,7 +817,7 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     (the controller is still designed on ``design_modes``).  ``compiled`` is the
     integrator's option (``"auto"``: the compiled path when the system has one, see
     ``docs/compiled.md``; ``False``: the Python path).  ``integrator_options`` are further
-    options of the integrator (e.g. ``{"regrow_check": True}``, docs/robot.md).
+    options of the integrator (e.g. ``{"regrow_check": False}`` for the old step control, docs/robot.md).
     """
     m, ctl, body, info = build(cfg)
     pw = _Power(m)
