@@ -12,7 +12,10 @@ robot-specific.
 * :class:`DelayedRelease` -- fires ``delay`` after it was scheduled (phase 3 -> 4 of the
   seed's robot: "shortly after" the catch);
 * :class:`UprightLock` -- a ratchet: fires when an angle (e.g. the lean of a free pin from
-  the upright) passes through zero.
+  the upright) passes through zero;
+* :class:`ExtremumLock` -- fires at a located maximum (or minimum) of a signal that has
+  reached a threshold (e.g. lock a free pin at the most upright angle of its swing, or release
+  a latch at a chosen phase of a ringing structure), armed for a time window.
 """
 from __future__ import annotations
 
@@ -130,3 +133,67 @@ class UprightLock:
 
     def event(self) -> StateEvent:
         return StateEvent(self.g, self.action, direction=0, name=self.name, tol=self.tol)
+
+
+class ExtremumLock:
+    """Fire at an extremum of ``signal``: where its ``rate`` crosses zero (downwards for a
+    maximum, upwards for a minimum), located like any state event.
+
+    The rule must be :meth:`arm`-ed (from a time on); it becomes *ready* at the first
+    :meth:`watch` (call it at the samples) at which it is armed, the signal has reached
+    ``threshold`` (``>=`` for a maximum, ``<=`` for a minimum) and is still moving towards
+    the extremum; only then is ``g = rate`` (``-rate`` for a minimum), otherwise ``g = 1``.
+    So it never fires on the jump of ``g`` at arming, and the extremum it fires at is at
+    least the threshold.  Fires once per :meth:`arm`.
+
+    Parameters
+    ----------
+    signal, rate : callable ``(t, q, v) -> float``
+        The watched quantity and its time derivative (any consistent units).
+    on_fire : callable ``on_fire(t, q, v)``
+    threshold : float
+        The least extreme value accepted (default: any).
+    kind : {"max", "min"}
+    """
+
+    def __init__(self, signal: Signal, rate: Signal, on_fire: Callable, *, threshold: float | None = None,
+                 kind: str = "max", name: str = "extremum", tol: float = EVENT_TOL):
+        if kind not in ("max", "min"):
+            raise InputError(f"extremum kind must be 'max' or 'min', got {kind!r}")
+        self.signal, self.rate, self.on_fire = signal, rate, on_fire
+        self.sign = 1.0 if kind == "max" else -1.0
+        self.threshold = (-math.inf if kind == "max" else math.inf) if threshold is None else float(threshold)
+        self.name, self.tol = name, tol
+        self.t_from = math.inf
+        self.ready = False
+
+    def arm(self, t: float) -> None:
+        """Allow the rule to fire from ``t`` on (and not before)."""
+        self.t_from = float(t)
+        self.ready = False
+
+    def disarm(self) -> None:
+        self.t_from = math.inf
+        self.ready = False
+
+    @property
+    def armed(self) -> bool:
+        return math.isfinite(self.t_from)
+
+    def watch(self, t, q, v) -> None:
+        if self.armed and not self.ready and t >= self.t_from:
+            s = self.sign
+            if s * (self.signal(t, q, v) - self.threshold) >= 0 and s * self.rate(t, q, v) > 0:
+                self.ready = True
+
+    def g(self, t, q, v) -> float:
+        if not self.ready:
+            return 1.0
+        return self.sign * self.rate(t, q, v)
+
+    def action(self, t, q, v):
+        self.disarm()
+        return self.on_fire(t, q, v)
+
+    def event(self) -> StateEvent:
+        return StateEvent(self.g, self.action, direction=-1, name=self.name, tol=self.tol)

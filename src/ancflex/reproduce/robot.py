@@ -222,6 +222,12 @@ class FlippingRobot:
         Part of the seed-hardware search (``docs/robot.md``).
     push_frequency : float
         Natural frequency [Hz] of that track (damping ratio 0.9).
+    seed_strategy : SeedStrategy, dict or None
+        A strategy of the seed-hardware search (:class:`ancflex.reproduce.robot_seed.
+        SeedStrategy` or a mapping of its fields; scenario table ``[seed_strategy]``): what the
+        old carriage does while latched, when the old foot is released and the new foot locked,
+        an open-loop swing-over of the new carriage.  Needs ``new_foot_lock = "landing"``.
+        ``None`` (default): the phase logic above.
     """
 
     length: float = 0.35
@@ -271,6 +277,7 @@ class FlippingRobot:
     push_frequency: float = 1.5
     reduced_modes: int | None = None
     redesign_growth_rate: float | None = None
+    seed_strategy: object = None
 
     @classmethod
     def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
@@ -398,6 +405,8 @@ def _config_from_scenario(sc) -> dict:
                                                      "push_frequency")})
     if S.get("wrist"):
         kw.update(wrist_time=S["wrist"]["time"], wrist_lean_deg=S["wrist"]["lean_deg"])
+    if S.get("seed_strategy"):
+        kw["seed_strategy"] = dict(S["seed_strategy"])
     if S.get("robot"):
         kw.update({k: S["robot"][k] for k in ("damping_ratio", "perturbation", "compare_reduced",
                                                "reduced_modes", "frame_dt", "panel", "gif_fps")})
@@ -736,7 +745,11 @@ def build(cfg: FlippingRobot):
             from ..reduction import ProjectionWarning
             warnings.simplefilter("ignore", ProjectionWarning)
             reduced = reduce(m, boundary=[n0, n1], modes=cfg.design_modes)
-    ctl = RobotController(m, cfg, units, design_system=reduced)
+    if cfg.seed_strategy is not None:
+        from .robot_seed import SeedHardwareController as controller_class
+    else:
+        controller_class = RobotController
+    ctl = controller_class(m, cfg, units, design_system=reduced)
     q0, _ = m.initial_state()
     ctl.start(q0)
     # small perturbation: a horizontal velocity field growing like the static tip-load shape
@@ -790,7 +803,8 @@ class _Power:
 
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
-                   reduced: bool = False, reduced_modes: int | None = None):
+                   reduced: bool = False, reduced_modes: int | None = None, t0: float = 0.0,
+                   setup=None, stop=None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
@@ -800,10 +814,19 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     system is ``ctl.simulated_system``), and the energy terms are not recorded.
     ``reduced_modes`` simulates a reduction with that many fixed-interface modes instead
     (the controller is still designed on ``design_modes``).
+
+    Restart and early stop (used by the seed-hardware search, ``benchmarks/robot_search.py``):
+    ``setup(model, controller)`` is called after :func:`build` (e.g. to restore a saved state
+    with ``model.set_initial_coordinates`` / ``set_initial_velocity`` and the controller's
+    phase), the run then starts at ``t0`` (sample times up to ``t0`` are dropped), and
+    ``stop(controller, integrator) -> bool`` is asked after every step (true: the run ends
+    there, status "Stopped by the callback.").
     """
     m, ctl, body, info = build(cfg)
+    if setup is not None:
+        setup(m, ctl)
     pw = _Power(m)
-    events = ctl.events(cfg.t_end)
+    events = [e for e in ctl.events(cfg.t_end) if not (t0 > 0.0 and hasattr(e, "time") and e.time <= t0 + 1e-12)]
     ctl.simulated_system = m
     if reduced:
         red = ctl.design_system
@@ -843,20 +866,21 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         pw.integ = integ
         if energy_terms:
             pw.record(integ.state, "post")
+        return bool(stop is not None and stop(ctl, integ))
 
     if energy_terms:
         # initial state: the integrator is not yet available; keep the initial C_q
         q_init, v_init = m.initial_state()
-        Cq_init = m.constraint_jacobian(0.0, q_init)
+        Cq_init = m.constraint_jacobian(t0, q_init)
         pw.rows.append(None)
     w = SampleEventFilter(writer) if writer is not None else None
-    sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+    sol = simulate(ctl.simulated_system, (t0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent")
     if energy_terms:
         q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
-        _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
-        pw.rows[0] = (0.0, q0.copy(), -np.asarray(Cq_init.T @ l0).reshape(-1), fd, fa, "post")
+        _, fd, fa = pw.forces(t0, q0, v0, np.zeros(0))
+        pw.rows[0] = (t0, q0.copy(), -np.asarray(Cq_init.T @ l0).reshape(-1), fd, fa, "post")
     return m, ctl, body, info, sol, pw.rows
 
 

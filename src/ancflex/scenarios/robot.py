@@ -25,6 +25,14 @@ key); absent tables give empty values, so other scenarios are unaffected.
     carriage moves towards the caught end while it is latched), ``push_frequency`` [Hz].
 ``[wrist]``
     ``time`` [s], ``lean_deg`` [deg] (only with ``new_foot_lock = "wrist"``).
+``[seed_strategy]`` (optional; needs ``latch_rules.new_foot_lock = "landing"``)
+    the seed-hardware strategy (:class:`ancflex.reproduce.robot_seed.SeedStrategy`):
+    ``latched_law`` = "brake" | "push" | "pump" | "sine", ``pump_gain`` [m/s^2 per rad/s],
+    ``pump_center`` [m], ``pump_kp`` [1/s^2], ``pump_kd`` [1/s], ``sine_amplitude`` [m],
+    ``sine_frequency`` [Hz], ``sine_ramp`` [s], ``sine_kx`` [1/s^2], ``release_rule`` = "delay" | "lean_max", ``release_after`` [s],
+    ``release_lean_deg`` [deg], ``lock_rule`` = "release" | "lean_max", ``lock_lean_deg``
+    [deg], ``lock_after`` [s], ``lock_timeout`` [s], ``swing`` (waypoints [m from home, + ahead]),
+    ``swing_pauses`` [s], ``swing_delay`` [s], ``swing_margin`` (0-1].
 ``[robot]``
     ``damping_ratio`` (first clamped mode, sets Rayleigh beta), ``perturbation`` [m/s],
     ``compare_reduced`` (also run the Craig-Bampton closed loop), ``reduced_modes`` (its
@@ -123,6 +131,38 @@ def _wrist(t: Table) -> dict:
                               check=lambda v: None if abs(v) < 90 else f"must be within +-90 degrees, got {v}")}
 
 
+@section("seed_strategy")
+def _seed_strategy(t: Table) -> dict:
+    if not t.data:
+        return {}
+    from ..reproduce.robot_seed import _LATCHED, _LOCK, _RELEASE, SeedStrategy
+    d = SeedStrategy()
+    out = {"latched_law": t.get("latched_law", str, d.latched_law, choices=_LATCHED),
+           "pump_gain": t.get("pump_gain", float, d.pump_gain),
+           "pump_center": t.get("pump_center", float, d.pump_center),
+           "pump_kp": t.get("pump_kp", float, d.pump_kp, check=non_negative),
+           "pump_kd": t.get("pump_kd", float, d.pump_kd, check=non_negative),
+           "sine_amplitude": t.get("sine_amplitude", float, d.sine_amplitude, check=non_negative),
+           "sine_frequency": t.get("sine_frequency", float, d.sine_frequency, check=positive),
+           "sine_ramp": t.get("sine_ramp", float, d.sine_ramp, check=non_negative),
+           "sine_kx": t.get("sine_kx", float, d.sine_kx, check=non_negative),
+           "release_rule": t.get("release_rule", str, d.release_rule, choices=_RELEASE),
+           "release_after": t.get("release_after", float, d.release_after, check=non_negative),
+           "release_lean_deg": t.get("release_lean_deg", float, d.release_lean_deg),
+           "lock_rule": t.get("lock_rule", str, d.lock_rule, choices=_LOCK),
+           "lock_lean_deg": t.get("lock_lean_deg", float, d.lock_lean_deg),
+           "lock_after": t.get("lock_after", float, d.lock_after, check=non_negative),
+           "lock_timeout": t.get("lock_timeout", float, d.lock_timeout, check=non_negative),
+           "swing": tuple(t.get("swing", ("vector", None), list(d.swing))),
+           "swing_pauses": tuple(t.get("swing_pauses", ("vector", None), list(d.swing_pauses))),
+           "swing_delay": t.get("swing_delay", float, d.swing_delay, check=non_negative),
+           "swing_margin": t.get("swing_margin", float, d.swing_margin,
+                                 check=lambda v: None if 0 < v <= 1 else f"must be in (0, 1], got {v}")}
+    if out["swing_pauses"] and len(out["swing_pauses"]) != len(out["swing"]):
+        raise ScenarioError(t.key("swing_pauses"), f"give one pause per swing waypoint ({len(out['swing'])})")
+    return out
+
+
 @section("robot")
 def _robot(t: Table) -> dict:
     if not t.data:
@@ -166,7 +206,7 @@ def drive_unit_node(model, unit: dict) -> int:
 
 def refuse_controlled(sc) -> None:
     """``ancflex run`` has no controller: refuse scenarios that need one."""
-    for name in ("drive_units", "controller", "latch_rules", "wrist"):
+    for name in ("drive_units", "controller", "latch_rules", "wrist", "seed_strategy"):
         if sc.sections.get(name):
             raise ScenarioError(name, "this scenario describes a controlled robot (drive units, "
                                 "sampled controller, latch rules): run it with `ancflex reproduce "
