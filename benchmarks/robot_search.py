@@ -105,6 +105,10 @@ def restore(saved: dict):
         ctl.releaser.schedule(saved["t_landing"])
         if hasattr(ctl, "start_latched"):       # the strategy's part of the landing
             ctl.start_latched(saved["t_landing"], saved["q"], saved["v"])
+            if ctl.strategy.carriage_pin:        # the pin rides on the caught end's carriage
+                tip.t_catch = saved["t_landing"]
+                tip.catch(saved["q"])
+                ctl.carriages.append(tip.carriage)
     return setup
 
 
@@ -197,8 +201,8 @@ def summarize(cfg, ctl, sol, rows, m, energy_balance) -> dict:
 
 
 # ----------------------------------------------------------------------------- the families
-def _fam(prefix, runs, base=BASE):
-    return {"prefix": prefix, "base": base, "runs": runs}
+def _fam(prefix, runs, base=BASE, **run_options):
+    return {"prefix": prefix, "base": base, "runs": runs, "options": run_options}
 
 
 _PUSH = {"_fields": {"latched_push": 0.1, "latch_delay": 1.2}}
@@ -253,6 +257,30 @@ FAMILIES = {
         {"latched_law": "push", "release_rule": "lean_max", "release_after": 0.3, "release_lean_deg": -20.0,
          "swing": sw, "swing_delay": 0.0, "_fields": {"latched_push": 0.1, "push_frequency": 3.0, "latch_delay": 1.2}}
         for sw in ([-0.1, 0.1], [0.1, -0.1, 0.1])], base=BASE7),
+    # fourth round: the caught end's pin rides on its own carriage (CarriagePinDrive), which
+    # pushes it towards the old foot while both ends are latched (the arch compressed from
+    # both sides); release at the most upright moment above the threshold
+    "carriage": _fam("cp", [
+        {"carriage_pin": True, "pin_push": 0.1, "latched_law": "push", "release_rule": "lean_max",
+         "release_after": 0.3, "release_lean_deg": lean,
+         "_fields": {"latched_push": 0.1, "push_frequency": 3.0, "latch_delay": 1.2}} for lean in (-5.0, -15.0, 5.0)] + [
+        {"carriage_pin": True, "pin_push": 0.1, "release_rule": "lean_max", "release_after": 0.3,
+         "release_lean_deg": -10.0, "_fields": {"push_frequency": 3.0, "latch_delay": 1.2}}], base=BASE7),
+    # fifth round: the carriage-pin strategy (rcp_00 lands a second time 0.45 s after the
+    # first) followed over more flips: stop at the fourth landing
+    "carriage2": _fam("cq", [
+        {"carriage_pin": True, "pin_push": pp, "latched_law": "push", "release_rule": "lean_max",
+         "release_after": 0.3, "release_lean_deg": -5.0,
+         "_fields": {"latched_push": lp, "push_frequency": 3.0, "latch_delay": 1.2}}
+        for pp, lp in ((0.1, 0.1), (0.05, 0.1), (0.1, 0.05))], base=BASE7, stop_landings=4),
+    # sixth round: the continuous run of rcp_00 lands a second time, but the next latched
+    # phase (both carriages 0.1 m towards each other again) folds the strip into a hairpin
+    # (span 0.02 m) and the third landing fails to locate; "span" makes the carriages bring
+    # the ends to a given span (0.107 m: rcp_00's) whatever the span at the landing
+    "span": _fam("sp", [
+        {"carriage_pin": True, "latched_law": "span", "latched_span": sp, "release_rule": "lean_max",
+         "release_after": 0.3, "release_lean_deg": -5.0, "_fields": {"push_frequency": 3.0, "latch_delay": 1.2}}
+        for sp in (0.107, 0.13, 0.16)], base=BASE7, stop_landings=4),
 }
 
 
@@ -266,7 +294,7 @@ def run_family(name: str, serial: bool, workers: int | None, only=None) -> list[
     runs = [{k: v for k, v in r.items() if k != "_fields"} for r in runs]
     names = [f"r{fam['prefix']}_{i:02d}" for i in range(len(runs))]
     df = ancflex.sweep.map_function(run_strategy, zip={"name": names, "strategy": runs, "fields": fields},
-                                    fixed={"base": base}, scheduler="serial" if serial else None,
+                                    fixed={"base": base, **fam.get("options", {})}, scheduler="serial" if serial else None,
                                     n_workers=workers, progress=False)
     out = []
     log = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}

@@ -266,3 +266,55 @@ class ClampDrive:
         self.wrist = None
         self.clamp.active = False
         self.pin.release()
+
+
+class CarriagePinDrive(ClampDrive):
+    """A :class:`ClampDrive` whose pin latch rides on the carriage (``carriage_pin=True``).
+
+    The catch (:meth:`catch`) then engages a pin whose position follows a new
+    :class:`LimitedDrive` started at rest where the node is caught (rotation free), so the
+    unit's carriage can move the caught end along ``axis`` while it is only pinned; the later
+    :meth:`clamp_here` locks the rotation and keeps that carriage (its home stays where the
+    end was caught, so the stroke is counted from there).  ``t_catch`` is the time the next
+    catch's carriage starts (set it before :meth:`catch`; the catch is an event action without
+    a time argument).  With ``carriage_pin=False`` it is a plain :class:`ClampDrive`.
+    """
+
+    def __init__(self, model, node: int, name: str, limits: DriveLimits | None = None, axis: int = 0,
+                 carriage_pin: bool = False):
+        super().__init__(model, node, name, limits, axis)
+        self.carriage_pin = bool(carriage_pin)
+        self.t_catch = 0.0
+        self.pin_drive = CoordinateConstraint(self.rdofs, motion=self._pin_motion, name=f"{name} pin+drive")
+        self.pin_drive.active = False
+        model.add_constraint(self.pin_drive)
+
+    def _pin_motion(self, t):
+        x, v, a = self.carriage.state(t)
+        r, rd, rdd = np.empty(2), np.zeros(2), np.zeros(2)
+        r[self.axis], r[1 - self.axis] = x, self._held
+        rd[self.axis], rdd[self.axis] = v, a
+        return r, rd, rdd
+
+    def catch(self, q: np.ndarray) -> None:
+        if not self.carriage_pin:
+            return super().catch(q)
+        self.carriage = LimitedDrive(self.name, float(q[self.rdofs[self.axis]]), self.t_catch, self.limits)
+        self._held = float(q[self.rdofs[1 - self.axis]])
+        self.pin.release()
+        self.clamp.active = False
+        self.wrist = None
+        self.pin_drive.active = True
+
+    def clamp_here(self, t: float, q: np.ndarray) -> LimitedDrive:
+        if not self.pin_drive.active:
+            return super().clamp_here(t, q)
+        self.pin_drive.active = False
+        self._g = q[self.gdofs].copy()
+        self.clamp.active = True
+        self.wrist = None
+        return self.carriage
+
+    def release(self) -> None:
+        self.pin_drive.active = False
+        super().release()

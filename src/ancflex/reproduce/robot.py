@@ -716,7 +716,11 @@ def build(cfg: FlippingRobot):
     body = m.add_mesh(mesh, material=mat, name="strip", section=sec)
     n0, n1 = int(body.node_set("start")[0]), int(body.node_set("end")[0])
     limits = DriveLimits(cfg.stroke, cfg.v_max, cfg.a_max)
-    units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
+    if cfg.seed_strategy is not None:      # the seed-hardware strategies (robot_seed)
+        from .robot_seed import make_units
+        units = make_units(cfg, m, n0, n1, limits)
+    else:
+        units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
     m.set_gravity([0.0, -cfg.g])
     m.finalize()
     # bending modes of the strip clamped at A (constant part, no gravity): the scalar problem

@@ -19,6 +19,10 @@ each a few numbers of :class:`SeedStrategy` (scenario table ``[seed_strategy]``,
 * **when the new foot's rotation is locked** (``lock_rule``): at the release (``"release"``,
   the existing ``"landing"``), or -- the pin left free after the release -- at a located
   maximum of its lean (``"lean_max"``), with ``lock_timeout`` as the time-out;
+* **a pin that rides on the carriage** (``carriage_pin``,
+  :class:`~ancflex.constraints.drives.CarriagePinDrive`): the caught end's own carriage moves
+  it ``pin_push`` towards the old foot while both ends are latched (the arch is compressed
+  from both sides), and keeps its home where the end was caught when it clamps;
 * **an open-loop swing-over of the new carriage** (``swing``): minimum-time rest-to-rest moves
   through waypoints (:class:`~ancflex.control.maneuvers.RestToRestProfile`, bang-bang within
   the drive's limits times ``swing_margin``) starting ``swing_delay`` after the lock, before
@@ -31,13 +35,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from ..constraints.drives import CarriagePinDrive
 from ..constraints.latch_rules import DelayedRelease, ExtremumLock
 from ..control.maneuvers import RestToRestProfile, SineOscillation
 from ..control.sampled import SaturatedVelocityFeedback
 from ..errors import InputError
 from .robot import RobotController
 
-_LATCHED = ("brake", "push", "pump", "sine")
+_LATCHED = ("brake", "push", "pump", "sine", "span")
 _RELEASE = ("delay", "lean_max")
 _LOCK = ("release", "lean_max")
 
@@ -48,8 +53,13 @@ class SeedStrategy:
 
     Attributes
     ----------
-    latched_law : {"brake", "push", "pump", "sine"}
-        What the old foot's carriage does while both ends are latched.
+    latched_law : {"brake", "push", "pump", "sine", "span"}
+        What the old foot's carriage does while both ends are latched; ``"span"``: the old
+        carriage and (with ``carriage_pin``) the caught end's carriage move towards each other,
+        each by half of the way from the span at the landing to ``latched_span`` (each within
+        its stroke; PD tracks at ``latch_rules.push_frequency``), whatever the span was.
+    latched_span : float
+        ``"span"``: the distance [m] between the two latched ends the carriages make.
     pump_gain : float
         ``"pump"``: gain [m/s^2 per rad/s] of ``a = -a_max tanh(pump_gain * phi_dot / a_max)
         - pump_kp (x - c) - pump_kd x_dot``, ``phi_dot`` the rotation rate of the caught end
@@ -80,6 +90,12 @@ class SeedStrategy:
         first whip of the released strip about the pin).
     lock_timeout : float
         ``"lean_max"``: lock anyway this long after the release [s].
+    carriage_pin : bool
+        The catch latch of each unit rides on its carriage (rotation free): the caught end can
+        be moved while it is only pinned.  ``False``: the pin is fixed where it caught.
+    pin_push : float
+        With ``carriage_pin``: while latched, the caught end's carriage moves this far [m]
+        towards the old foot (PD track at ``latch_rules.push_frequency``, damping 0.9).
     swing : tuple of float
         Waypoints of the new carriage after the lock [m from its home, + ahead (+X)]; empty:
         no swing-over, the designed law starts at the lock.
@@ -93,6 +109,7 @@ class SeedStrategy:
     """
 
     latched_law: str = "brake"
+    latched_span: float = 0.1
     pump_gain: float = 0.0
     pump_center: float = 0.0
     pump_kp: float = 40.0
@@ -108,6 +125,8 @@ class SeedStrategy:
     lock_lean_deg: float = -90.0
     lock_after: float = 0.0
     lock_timeout: float = 0.3
+    carriage_pin: bool = False
+    pin_push: float = 0.0
     swing: tuple = ()
     swing_pauses: tuple = ()
     swing_delay: float = 0.0
@@ -173,7 +192,10 @@ class SeedHardwareController(RobotController):
     # -- actions
     def land(self, t, q, v):
         self.start_latched(t, q, v)
+        self.tip_unit.t_catch = t
         super().land(t, q, v)
+        if self.strategy.carriage_pin:
+            self.carriages.append(self.tip_unit.carriage)
 
     def start_latched(self, t, q, v):
         """The strategy's part of a landing at ``t``: the law of the old carriage while latched
@@ -189,6 +211,14 @@ class SeedHardwareController(RobotController):
             self.latched_law = SineOscillation(t, center, st.sine_amplitude, st.sine_frequency,
                                                period=self.loop.period, kx=st.sine_kx, x0=car.home,
                                                ramp=st.sine_ramp)
+        elif st.latched_law == "span":
+            tip = self.tip_unit
+            span = abs(float(q[tip.rdofs[0]]) - car.state(t)[0])
+            d = 0.5 * max(span - st.latched_span, 0.0)
+            lim = c.stroke
+            x_old = min(max(car.state(t)[0] + side * d, car.home - lim), car.home + lim)
+            self.latched_law = _track(x_old, c.push_frequency)
+            self._pin_target = float(q[tip.rdofs[0]]) - side * d     # clipped to the stroke by the limiter
         else:
             self.latched_law = None
         if st.release_rule == "lean_max":
@@ -200,6 +230,9 @@ class SeedHardwareController(RobotController):
         if self.phase == "pinned":
             return
         car = self.units[self.foot].carriage
+        if self.phase == "latched" and self.strategy.carriage_pin:
+            tip = self.tip_unit
+            self.loop.apply(t, q, v, tip.carriage, self._pin_push_law(t, q))
         if self.phase == "latched" and self.latched_law is not None:
             self.loop.apply(t, q, v, car, self.latched_law)
             return
@@ -211,6 +244,16 @@ class SeedHardwareController(RobotController):
             self.phase = "excite"
             self.log.append({"event": "swing end", "t": float(t), "foot": self.units[self.foot].name})
         super().sample(t, q, v)
+
+    def _pin_push_law(self, t, q):
+        """PD track of ``home - side * pin_push`` for the caught end's carriage (towards the
+        old foot)."""
+        c = self.cfg
+        tip = self.tip_unit
+        side = 1.0 if self._tip_ahead(t, q, None) >= 0 else -1.0
+        if self.strategy.latched_law == "span":
+            return _track(self._pin_target, c.push_frequency)
+        return _track(tip.carriage.home - side * self.strategy.pin_push, c.push_frequency)
 
     def release(self, t, q, v):
         self.releaser.t_release = math.inf
@@ -228,7 +271,13 @@ class SeedHardwareController(RobotController):
             self.lock_rule.arm(t + st.lock_after)
             self.lock_timer.schedule(t)
             return
+        n_before = len(self.carriages)
         super().lock(t, q, v)
+        if st.carriage_pin:
+            if len(self.carriages) > n_before and self.carriages[-1] is self.carriages[n_before - 1]:
+                self.carriages.pop()          # the same carriage: logged once, at the catch
+            if self.designs:                  # centre the law on the carriage's home
+                self.designs[-1].y0[1] = self.units[self.foot].carriage.home
         if st.swing:
             car = self.units[self.foot].carriage
             c = self.cfg
@@ -247,9 +296,23 @@ class SeedHardwareController(RobotController):
         return evs[:3] + [self.release_rule.event(), self.lock_rule.event(), self.lock_timer.event()] + evs[3:]
 
 
+def _track(target: float, frequency: float):
+    """PD track of a fixed ``target`` (natural frequency ``frequency`` [Hz], damping 0.9)."""
+    w = 2.0 * math.pi * frequency
+    return lambda t, q, v, x, xd: w * w * (target - x) - 2.0 * 0.9 * w * xd
+
+
+def make_units(cfg, model, n0: int, n1: int, limits) -> list:
+    """The two units of a seed-strategy robot (:class:`CarriagePinDrive`; their pins ride on
+    the carriages when ``carriage_pin``)."""
+    pin = SeedStrategy.of(cfg.seed_strategy).carriage_pin
+    return [CarriagePinDrive(model, n0, "A", limits, carriage_pin=pin),
+            CarriagePinDrive(model, n1, "B", limits, carriage_pin=pin)]
+
+
 def lock_leans(log) -> list[float]:
     """The leans [deg] of the new feet when their rotation was locked (from a controller log)."""
     return [float(e["lean_deg"]) for e in log if e["event"] == "lock"]
 
 
-__all__ = ["SeedHardwareController", "SeedStrategy", "lock_leans"]
+__all__ = ["SeedHardwareController", "SeedStrategy", "lock_leans", "make_units"]

@@ -27,11 +27,12 @@ key); absent tables give empty values, so other scenarios are unaffected.
     ``time`` [s], ``lean_deg`` [deg] (only with ``new_foot_lock = "wrist"``).
 ``[seed_strategy]`` (optional; needs ``latch_rules.new_foot_lock = "landing"``)
     the seed-hardware strategy (:class:`ancflex.reproduce.robot_seed.SeedStrategy`):
-    ``latched_law`` = "brake" | "push" | "pump" | "sine", ``pump_gain`` [m/s^2 per rad/s],
+    ``latched_law`` = "brake" | "push" | "pump" | "sine" | "span", ``latched_span`` [m], ``pump_gain`` [m/s^2 per rad/s],
     ``pump_center`` [m], ``pump_kp`` [1/s^2], ``pump_kd`` [1/s], ``sine_amplitude`` [m],
     ``sine_frequency`` [Hz], ``sine_ramp`` [s], ``sine_kx`` [1/s^2], ``release_rule`` = "delay" | "lean_max", ``release_after`` [s],
     ``release_lean_deg`` [deg], ``lock_rule`` = "release" | "lean_max", ``lock_lean_deg``
-    [deg], ``lock_after`` [s], ``lock_timeout`` [s], ``swing`` (waypoints [m from home, + ahead]),
+    [deg], ``lock_after`` [s], ``lock_timeout`` [s], ``carriage_pin`` (the catch latch rides on
+    the carriage), ``pin_push`` [m], ``swing`` (waypoints [m from home, + ahead]),
     ``swing_pauses`` [s], ``swing_delay`` [s], ``swing_margin`` (0-1].
 ``[robot]``
     ``damping_ratio`` (first clamped mode, sets Rayleigh beta), ``perturbation`` [m/s],
@@ -138,6 +139,7 @@ def _seed_strategy(t: Table) -> dict:
     from ..reproduce.robot_seed import _LATCHED, _LOCK, _RELEASE, SeedStrategy
     d = SeedStrategy()
     out = {"latched_law": t.get("latched_law", str, d.latched_law, choices=_LATCHED),
+           "latched_span": t.get("latched_span", float, d.latched_span, check=positive),
            "pump_gain": t.get("pump_gain", float, d.pump_gain),
            "pump_center": t.get("pump_center", float, d.pump_center),
            "pump_kp": t.get("pump_kp", float, d.pump_kp, check=non_negative),
@@ -153,6 +155,8 @@ def _seed_strategy(t: Table) -> dict:
            "lock_lean_deg": t.get("lock_lean_deg", float, d.lock_lean_deg),
            "lock_after": t.get("lock_after", float, d.lock_after, check=non_negative),
            "lock_timeout": t.get("lock_timeout", float, d.lock_timeout, check=non_negative),
+           "carriage_pin": t.get("carriage_pin", bool, d.carriage_pin),
+           "pin_push": t.get("pin_push", float, d.pin_push, check=non_negative),
            "swing": tuple(t.get("swing", ("vector", None), list(d.swing))),
            "swing_pauses": tuple(t.get("swing_pauses", ("vector", None), list(d.swing_pauses))),
            "swing_delay": t.get("swing_delay", float, d.swing_delay, check=non_negative),
