@@ -106,8 +106,9 @@ def test_seed_hardware_scenario_loads_and_names_bad_keys(tmp_path):
     from ancflex.reproduce.robot_seed import SeedStrategy
     cfg = FlippingRobot.from_scenario(SEED)
     assert cfg.new_foot_lock == "landing" and cfg.seed_strategy
-    st = SeedStrategy.of(cfg.seed_strategy)
-    assert st.latched_law in ("brake", "push", "pump", "sine")
+    import tomllib
+    table = tomllib.loads(SEED.read_text())["seed_strategy"]
+    assert SeedStrategy.of(cfg.seed_strategy) == SeedStrategy(**table)     # every key maps onto its field
     text = SEED.read_text()
     for old, new, key in (("\n[seed_strategy]", "\n[seed_strategy]\nwrist_time = 0.3", "seed_strategy.wrist_time"),
                           ("\nlatched_law = ", '\nlatched_law = "kick"\nold_law = ', "seed_strategy.latched_law")):

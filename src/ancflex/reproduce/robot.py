@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -1007,7 +1008,8 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             ax.plot(q[B.rdofs[0]], q[B.rdofs[1]], "o", mfc="none", mec="b", ms=4, mew=0.8)
             ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
         evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
-        note = "; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs)
+        # wrapped so that a busy second (several flips) does not run into the next panel
+        note = textwrap.fill("; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs), 58)
         ax.set_title(f"({panel_label(k)}) t = {_fmt_t(t0)}-{_fmt_t(t1)} s" + (f"\n{note}" if note else ""),
                      fontsize=9)
         ax.set_xlim(lo, hi)
@@ -1033,9 +1035,11 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     t = sol.t
     for car in ctl.carriages:
         t0 = car.segments[0][0]
-        # the carriage drives until the next carriage takes over (or the end)
-        later = [c.segments[0][0] for c in ctl.carriages if c.segments[0][0] > t0]
-        t1 = min(later) if later else t[-1]
+        # the carriage drives until its unit is released (it may still move while the caught
+        # end is latched), or the end
+        rel = [e["t"] for e in ctl.log if e["event"] == "release" and e.get("released") == car.name
+               and e["t"] > t0]
+        t1 = min(rel) if rel else t[-1]
         tt = np.linspace(t0, t1, max(2, int((t1 - t0) * 2000)))
         x, v, a = car.history(tt)
         lab = f"carriage {car.name} (from {t0:.2f} s)"
@@ -1055,11 +1059,14 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     axes[3].set_xlabel("t [s]")
     axes[3].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.28), ncol=2, frameon=False)
     colors = {"landing": "g", "release": "m", "lock": "c"}
+    labels: dict = {}          # events at one time share one label ("release/lock")
     for e in ctl.log:
         for ax in axes:
             ax.axvline(e["t"], color=colors.get(e["event"], "k"), ls="--", lw=0.8)
-        axes[3].text(e["t"], cfg.floor + cfg.length * 0.95, " " + e["event"], rotation=90, va="top",
-                     fontsize=7, color=colors.get(e["event"], "k"))
+        labels.setdefault(round(e["t"], 6), []).append(e["event"])
+    for tt, names in labels.items():
+        axes[3].text(tt, cfg.floor + cfg.length * 0.95, " " + "/".join(names), rotation=90, va="top",
+                     fontsize=7, color=colors.get(names[0], "k"))
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle("ball-screw drive (limits dotted) and end heights; events dashed", fontsize=10)
