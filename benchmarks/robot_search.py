@@ -22,7 +22,12 @@ To keep each run short:
     PYTHONPATH=$PWD/src python benchmarks/robot_search.py FAMILY [--serial] [--workers N]
     PYTHONPATH=$PWD/src python benchmarks/robot_search.py check-restart
 
-FAMILY is one of the keys of ``FAMILIES`` below (``python benchmarks/robot_search.py list``).
+FAMILY is one of the keys of ``FAMILIES`` below (``python benchmarks/robot_search.py list``),
+run in this order in the search of ``docs/robot.md``: release, release2, sine, carriage,
+carriage2, span.  The exploratory full run ``rlk_00`` of the log is
+``run_strategy("rlk_00", BASE, {"lock_rule": "lean_max", "latched_law": "push",
+"lock_lean_deg": -30.0, "lock_timeout": 0.3}, {"latched_push": 0.1, "latch_delay": 0.5},
+resume=False)``.
 """
 from __future__ import annotations
 
@@ -220,21 +225,11 @@ FAMILIES = {
         {"latched_law": "pump", "pump_gain": -3.0, "pump_center": 0.05, "release_rule": "lean_max",
          "release_after": 0.6, "release_lean_deg": -40.0, "_fields": {"latch_delay": 1.5}},
         {"latched_law": "sine", "sine_amplitude": 0.05, "sine_frequency": 3.0, "pump_center": 0.05,
-         "release_rule": "lean_max", "release_after": 0.6, "release_lean_deg": -40.0, "_fields": {"latch_delay": 1.5}},
+         "sine_ramp": 0.0, "sine_kx": 0.0, "release_rule": "lean_max", "release_after": 0.6, "release_lean_deg": -40.0, "_fields": {"latch_delay": 1.5}},
         {"latched_law": "sine", "sine_amplitude": 0.04, "sine_frequency": 5.0, "pump_center": 0.06,
-         "release_rule": "lean_max", "release_after": 0.6, "release_lean_deg": -40.0, "_fields": {"latch_delay": 1.5}}]),
-    # (1) open-loop swing-over of the new carriage over its whole stroke after the lock at
-    #     the release (waypoints [m from home, + ahead], delay after the lock)
-    "swing": _fam("sw", [
-        {"swing": [-0.1, 0.1], "swing_delay": d} for d in (0.0, 0.1, 0.2)] + [
-        {"swing": [0.1, -0.1, 0.1], "swing_delay": 0.0},
-        {"swing": [-0.1, 0.1], "swing_delay": 0.0, "latched_law": "push", **_PUSH},
-        {"swing": [0.1, -0.1, 0.1], "swing_delay": 0.0, "latched_law": "push", **_PUSH}]),
-    # (3) lock the new foot at a chosen phase: the pin stays free after the release, the
-    #     rotation locks at the pin's most upright moment (after the first whip)
-    "lock": _fam("lk", [
-        {"lock_rule": "lean_max", "latched_law": "push", "lock_lean_deg": -60.0, "lock_after": a,
-         "lock_timeout": 0.3, "_fields": {"latched_push": 0.1, "latch_delay": 0.6}} for a in (0.02, 0.05)]),
+         "sine_ramp": 0.0, "sine_kx": 0.0, "release_rule": "lean_max", "release_after": 0.6, "release_lean_deg": -40.0, "_fields": {"latch_delay": 1.5}}]),
+    # (the swing-over of item (1) is in "sine" below, rsn_04/05; the lock at a chosen phase
+    # of item (3) with the pin left free is rrf_04 and the full run rlk_00)
     # second round: rho_inf = 0.7 (more numerical damping: the runs rre_01..05 spiked, like
     # c04/c10/c12 of the first search; c15 showed 0.7 removes the spike after the lock), and
     # the release at a higher lean

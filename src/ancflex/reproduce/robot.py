@@ -1009,7 +1009,8 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
         evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
         # wrapped so that a busy second (several flips) does not run into the next panel
-        note = textwrap.fill("; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs), 58)
+        # (no-break spaces inside each entry: lines break between events only)
+        note = textwrap.fill("; ".join(f"{e['event']} {e['t']:.2f} s".replace(" ", "\u00a0") for e in evs), 58)
         ax.set_title(f"({panel_label(k)}) t = {_fmt_t(t0)}-{_fmt_t(t1)} s" + (f"\n{note}" if note else ""),
                      fontsize=9)
         ax.set_xlim(lo, hi)
@@ -1051,7 +1052,8 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
         ax.axhline(lim, color="k", ls=":", lw=0.8)
         ax.axhline(-lim, color="k", ls=":", lw=0.8)
         ax.set_ylabel(name)
-    axes[0].legend(fontsize=7, loc="upper left")
+    # above the first panel, so that many carriages (one per flip) do not hide the curves
+    axes[0].legend(fontsize=6, loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=4, frameon=False)
     axes[3].plot(t, sol.q[:, B.rdofs[1]], "b", label="height of end B (initial tip)")
     axes[3].plot(t, sol.q[:, A.rdofs[1]], "r", label="height of end A (initial foot)")
     axes[3].axhline(cfg.floor, color="0.3", lw=0.8)
