@@ -24,7 +24,7 @@ To keep each run short:
 
 FAMILY is one of the keys of ``FAMILIES`` below (``python benchmarks/robot_search.py list``),
 run in this order in the search of ``docs/robot.md``: release, release2, sine, carriage,
-carriage2, span.  The exploratory full run ``rlk_00`` of the log is
+carriage2, span, span2.  The exploratory full run ``rlk_00`` of the log is
 ``run_strategy("rlk_00", BASE, {"lock_rule": "lean_max", "latched_law": "push",
 "lock_lean_deg": -30.0, "lock_timeout": 0.3}, {"latched_push": 0.1, "latch_delay": 0.5},
 resume=False)``.
@@ -276,6 +276,11 @@ FAMILIES = {
         {"carriage_pin": True, "latched_law": "span", "latched_span": sp, "release_rule": "lean_max",
          "release_after": 0.3, "release_lean_deg": -5.0, "_fields": {"push_frequency": 3.0, "latch_delay": 1.2}}
         for sp in (0.107, 0.13, 0.16)], base=BASE7, stop_landings=4),
+    # seventh round: how sensitive is rsp_02's gait? the span and the release threshold
+    "span2": _fam("sq", [
+        {"carriage_pin": True, "latched_law": "span", "latched_span": sp, "release_rule": "lean_max",
+         "release_after": 0.3, "release_lean_deg": lean, "_fields": {"push_frequency": 3.0, "latch_delay": 1.2}}
+        for sp, lean in ((0.15, -5.0), (0.17, -5.0), (0.18, -5.0), (0.16, -15.0))], base=BASE7, stop_landings=4),
 }
 
 
