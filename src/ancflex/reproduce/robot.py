@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -222,6 +223,12 @@ class FlippingRobot:
         Part of the seed-hardware search (``docs/robot.md``).
     push_frequency : float
         Natural frequency [Hz] of that track (damping ratio 0.9).
+    seed_strategy : SeedStrategy, dict or None
+        A strategy of the seed-hardware search (:class:`ancflex.reproduce.robot_seed.
+        SeedStrategy` or a mapping of its fields; scenario table ``[seed_strategy]``): what the
+        old carriage does while latched, when the old foot is released and the new foot locked,
+        an open-loop swing-over of the new carriage.  Needs ``new_foot_lock = "landing"``.
+        ``None`` (default): the phase logic above.
     """
 
     length: float = 0.35
@@ -271,6 +278,7 @@ class FlippingRobot:
     push_frequency: float = 1.5
     reduced_modes: int | None = None
     redesign_growth_rate: float | None = None
+    seed_strategy: object = None
 
     @classmethod
     def from_scenario(cls, path=None, **overrides) -> FlippingRobot:
@@ -398,6 +406,8 @@ def _config_from_scenario(sc) -> dict:
                                                      "push_frequency")})
     if S.get("wrist"):
         kw.update(wrist_time=S["wrist"]["time"], wrist_lean_deg=S["wrist"]["lean_deg"])
+    if S.get("seed_strategy"):
+        kw["seed_strategy"] = dict(S["seed_strategy"])
     if S.get("robot"):
         kw.update({k: S["robot"][k] for k in ("damping_ratio", "perturbation", "compare_reduced",
                                                "reduced_modes", "frame_dt", "panel", "gif_fps")})
@@ -707,7 +717,11 @@ def build(cfg: FlippingRobot):
     body = m.add_mesh(mesh, material=mat, name="strip", section=sec)
     n0, n1 = int(body.node_set("start")[0]), int(body.node_set("end")[0])
     limits = DriveLimits(cfg.stroke, cfg.v_max, cfg.a_max)
-    units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
+    if cfg.seed_strategy is not None:      # the seed-hardware strategies (robot_seed)
+        from .robot_seed import make_units
+        units = make_units(cfg, m, n0, n1, limits)
+    else:
+        units = [ClampDrive(m, n0, "A", limits), ClampDrive(m, n1, "B", limits)]
     m.set_gravity([0.0, -cfg.g])
     m.finalize()
     # bending modes of the strip clamped at A (constant part, no gravity): the scalar problem
@@ -736,7 +750,11 @@ def build(cfg: FlippingRobot):
             from ..reduction import ProjectionWarning
             warnings.simplefilter("ignore", ProjectionWarning)
             reduced = reduce(m, boundary=[n0, n1], modes=cfg.design_modes)
-    ctl = RobotController(m, cfg, units, design_system=reduced)
+    if cfg.seed_strategy is not None:
+        from .robot_seed import SeedHardwareController as controller_class
+    else:
+        controller_class = RobotController
+    ctl = controller_class(m, cfg, units, design_system=reduced)
     q0, _ = m.initial_state()
     ctl.start(q0)
     # small perturbation: a horizontal velocity field growing like the static tip-load shape
@@ -805,7 +823,8 @@ class _Power:
 
 def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_terms: bool = True,
                    reduced: bool = False, reduced_modes: int | None = None, compiled="auto",
-                   integrator_options: dict | None = None):
+                   integrator_options: dict | None = None, t0: float = 0.0,
+                   setup=None, stop=None):
     """Build and run; returns ``(model, controller, body, info, solution, power_rows)``.
 
     ``reduced=True`` integrates the Craig-Bampton model the controller is designed on
@@ -818,10 +837,19 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
     integrator's option (``"auto"``: the compiled path when the system has one, see
     ``docs/compiled.md``; ``False``: the Python path).  ``integrator_options`` are further
     options of the integrator (e.g. ``{"regrow_check": False}`` for the old step control, docs/robot.md).
+
+    Restart and early stop (used by the seed-hardware search, ``benchmarks/robot_search.py``):
+    ``setup(model, controller)`` is called after :func:`build` (e.g. to restore a saved state
+    with ``model.set_initial_coordinates`` / ``set_initial_velocity`` and the controller's
+    phase), the run then starts at ``t0`` (sample times up to ``t0`` are dropped), and
+    ``stop(controller, integrator) -> bool`` is asked after every step (true: the run ends
+    there, status "Stopped by the callback.").
     """
     m, ctl, body, info = build(cfg)
+    if setup is not None:
+        setup(m, ctl)
     pw = _Power(m)
-    events = ctl.events(cfg.t_end)
+    events = [e for e in ctl.events(cfg.t_end) if not (t0 > 0.0 and hasattr(e, "time") and e.time <= t0 + 1e-12)]
     ctl.simulated_system = m
     if reduced:
         red = ctl.design_system
@@ -867,20 +895,21 @@ def simulate_robot(cfg: FlippingRobot, *, writer=None, progress=None, energy_ter
         pw.integ = integ
         if energy_terms:
             pw.record(integ.state, "post")
+        return bool(stop is not None and stop(ctl, integ))
 
     if energy_terms:
         # initial state: the integrator is not yet available; keep the initial C_q
         q_init, v_init = m.initial_state()
-        Cq_init = m.constraint_jacobian(0.0, q_init)
+        Cq_init = m.constraint_jacobian(t0, q_init)
         pw.rows.append(None)
     w = SampleEventFilter(writer) if writer is not None else None
-    sol = simulate(ctl.simulated_system, (0.0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
+    sol = simulate(ctl.simulated_system, (t0, cfg.t_end), cfg.h, events=events, callback=callback, writer=w,
                    progress=progress, rho_inf=cfg.rho_inf, throw=False,
                    start="consistent", compiled=compiled, **(integrator_options or {}))
     if energy_terms:
         q0, v0, l0 = sol.q[0], sol.v[0], sol.multipliers(0)
-        _, fd, fa = pw.forces(0.0, q0, v0, np.zeros(0))
-        pw.rows[0] = (0.0, q0.copy(), -np.asarray(Cq_init.T @ l0).reshape(-1), fd, fa, "post")
+        _, fd, fa = pw.forces(t0, q0, v0, np.zeros(0))
+        pw.rows[0] = (t0, q0.copy(), -np.asarray(Cq_init.T @ l0).reshape(-1), fd, fa, "post")
     return m, ctl, body, info, sol, pw.rows
 
 
@@ -1003,7 +1032,9 @@ def figure_panels(path, model, body, ctl, sol, cfg) -> Path:
             ax.plot(q[B.rdofs[0]], q[B.rdofs[1]], "o", mfc="none", mec="b", ms=4, mew=0.8)
             ax.plot(q[A.rdofs[0]], q[A.rdofs[1]], "s", mfc="none", mec="r", ms=4, mew=0.8)
         evs = [e for e in ctl.log if t0 <= e["t"] < t1 + 1e-9]
-        note = "; ".join(f"{e['event']} {e['t']:.2f} s" for e in evs)
+        # wrapped so that a busy second (several flips) does not run into the next panel
+        # (no-break spaces inside each entry: lines break between events only)
+        note = textwrap.fill("; ".join(f"{e['event']} {e['t']:.2f} s".replace(" ", "\u00a0") for e in evs), 58)
         ax.set_title(f"({panel_label(k)}) t = {_fmt_t(t0)}-{_fmt_t(t1)} s" + (f"\n{note}" if note else ""),
                      fontsize=9)
         ax.set_xlim(lo, hi)
@@ -1029,9 +1060,11 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     t = sol.t
     for car in ctl.carriages:
         t0 = car.segments[0][0]
-        # the carriage drives until the next carriage takes over (or the end)
-        later = [c.segments[0][0] for c in ctl.carriages if c.segments[0][0] > t0]
-        t1 = min(later) if later else t[-1]
+        # the carriage drives until its unit is released (it may still move while the caught
+        # end is latched), or the end
+        rel = [e["t"] for e in ctl.log if e["event"] == "release" and e.get("released") == car.name
+               and e["t"] > t0]
+        t1 = min(rel) if rel else t[-1]
         tt = np.linspace(t0, t1, max(2, int((t1 - t0) * 2000)))
         x, v, a = car.history(tt)
         lab = f"carriage {car.name} (from {t0:.2f} s)"
@@ -1043,7 +1076,8 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
         ax.axhline(lim, color="k", ls=":", lw=0.8)
         ax.axhline(-lim, color="k", ls=":", lw=0.8)
         ax.set_ylabel(name)
-    axes[0].legend(fontsize=7, loc="upper left")
+    # above the first panel, so that many carriages (one per flip) do not hide the curves
+    axes[0].legend(fontsize=6, loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=4, frameon=False)
     axes[3].plot(t, sol.q[:, B.rdofs[1]], "b", label="height of end B (initial tip)")
     axes[3].plot(t, sol.q[:, A.rdofs[1]], "r", label="height of end A (initial foot)")
     axes[3].axhline(cfg.floor, color="0.3", lw=0.8)
@@ -1051,11 +1085,14 @@ def figure_drive(path, ctl, sol, cfg) -> Path:
     axes[3].set_xlabel("t [s]")
     axes[3].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.28), ncol=2, frameon=False)
     colors = {"landing": "g", "release": "m", "lock": "c"}
+    labels: dict = {}          # events at one time share one label ("release/lock")
     for e in ctl.log:
         for ax in axes:
             ax.axvline(e["t"], color=colors.get(e["event"], "k"), ls="--", lw=0.8)
-        axes[3].text(e["t"], cfg.floor + cfg.length * 0.95, " " + e["event"], rotation=90, va="top",
-                     fontsize=7, color=colors.get(e["event"], "k"))
+        labels.setdefault(round(e["t"], 6), []).append(e["event"])
+    for tt, names in labels.items():
+        axes[3].text(tt, cfg.floor + cfg.length * 0.95, " " + "/".join(names), rotation=90, va="top",
+                     fontsize=7, color=colors.get(names[0], "k"))
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle("ball-screw drive (limits dotted) and end heights; events dashed", fontsize=10)
