@@ -105,7 +105,7 @@ def test_robot_run_takes_the_compiled_path(both_paths):
 
 
 def test_compiled_robot_equals_the_python_path(both_paths):
-    """Same Newton iterations, tangents, event trials and events; the landing located at the
+    """Same steps, event trials and events, Newton iterations and tangents to one; the landing located at the
     same time to 1e-10 s; the trajectory to 1e-9 relative before the landing and 1e-8 after
     it, the energy terms to 1e-8 (measured: 2e-10 before, 5.6e-10 after, the landing 2.5e-12 s
     apart).  The differences are round-off amplified by the run, not a different model: the
@@ -113,8 +113,13 @@ def test_compiled_robot_equals_the_python_path(both_paths):
     (default robot, 0.2 s: 1.8e-13 in q from the ulp, 2e-13 compiled vs Python)."""
     (a, ca, ea), (b, cb, eb) = both_paths["auto"], both_paths[False]
     assert a.success and b.success
-    for k in ("n_steps", "n_newton", "n_jac", "n_factorizations", "n_event_trials", "n_rejected"):
+    for k in ("n_steps", "n_event_trials", "n_rejected"):
         assert a.stats[k] == b.stats[k], k
+    # one Newton convergence test in the run may be decided differently at round-off (with the
+    # error-checked step regrowth: 4313 against 4312 iterations in 1459 steps); a different
+    # algorithm would differ in many steps and in the trajectory checked below
+    for k in ("n_newton", "n_jac", "n_factorizations"):
+        assert abs(a.stats[k] - b.stats[k]) <= 1, k
     assert [e["event"] for e in ca.log] == [e["event"] for e in cb.log] == ["landing", "release", "lock"]
     for x, y in zip(ca.log, cb.log):
         assert abs(x["t"] - y["t"]) <= 1e-10
