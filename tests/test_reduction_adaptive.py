@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import ancflex
 from ancflex.errors import InputError, ScenarioError
 from ancflex.integrate import simulate
 from ancflex.integrate.base import State
@@ -29,19 +28,7 @@ from ancflex.reduction.vector import VectorPOD, VectorTangentModes, reduce_vecto
 from ancflex.scenarios import build_run, load_scenario
 
 from .test_reduction_scenarios import falling_plate, invoke, write
-
-SEED = ["corner_00", "corner_11"]
-
-
-def _plate(n=2, E=1e5, tilt=0.0):
-    mesh = ancflex.rectangular_plate(0.3, 0.3, n, n, e1=(np.cos(tilt), 0.0, np.sin(tilt)))
-    m = ancflex.Model()
-    b = m.add_mesh(mesh, name="plate", thickness=0.01,
-                   material=ancflex.Material(E=E, rho=7810.0, nu=0.3))
-    m.fix(b.node_set("corner_00"))
-    m.set_gravity([0.0, 0.0, -9.81])
-    m.finalize()
-    return m, b
+from .test_reduction_vector import SEED, _plate
 
 
 @pytest.fixture(scope="module")
