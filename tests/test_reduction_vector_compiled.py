@@ -94,6 +94,45 @@ def test_point_kernel_equals_python_force_tangent_energy(train):
         assert abs(tensor_energy(e, desc.ten) - U0) <= 1e-12 * abs(U0)
 
 
+@pytest.mark.parametrize("modes", [0, 1, 3])
+def test_point_kernel_column_split(train, modes):
+    """The kernel splits the basis into Kronecker triples (boundary constraint modes and
+    Kronecker modes: one scalar field per direction) and general columns; with an odd
+    number of scalars and without Kronecker modes the force, tangent and energy are still
+    those of the Python ECSW force, and the split finds every Kronecker column."""
+    from numba import njit
+
+    from ancflex.integrate import _compiled as C
+    from ancflex.reduction._tensors_compiled import _split_columns, tensor_force_tangent
+
+    @njit
+    def force_tangent(e, ten, F, Ab, bw):
+        return tensor_force_tangent(e, ten, F, Ab, bw, 1.0, True)
+
+    model, _ = _plate(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        red = reduce_vector(model, boundary=SEED, modes=modes,
+                            vector=[VectorPOD([train], n_vectors=9)])
+    red.hyper_reduce([train], tol=1e-2, level="point")
+    ec = red.nonlinear
+    scols, vcols = _split_columns(ec.points.A)
+    # 2 boundary nodes x 4 scalar kinds + the Kronecker modes, each copied to x, y, z
+    assert scols.shape == (8 + modes, 3)
+    assert vcols.size == 9
+    assert np.array_equal(np.sort(np.concatenate([scols.ravel(), vcols])), np.arange(red.ndof))
+    desc = C.describe(red)
+    n = red.ndof
+    e = red.e_ref + 0.05 * np.random.default_rng(5).standard_normal(n)
+    F0, K0 = ec.force_and_tangent(e)
+    F, Ab = np.zeros(n), np.zeros((n, 2 * n - 1))
+    U = force_tangent(e, desc.ten, F, Ab, n - 1)
+    K = np.array([Ab[i, n - 1 - i:2 * n - 1 - i] for i in range(n)])
+    assert np.abs(F - F0).max() <= 1e-12 * np.abs(F0).max()
+    assert np.abs(K - K0).max() <= 1e-12 * np.abs(K0).max()
+    assert abs(U - ec.energy(e)) <= 1e-12 * abs(ec.energy(e))
+
+
 @pytest.mark.parametrize("newton", ["modified", "full"])
 def test_point_ecsw_falling_plate_same_trajectory(train, newton):
     runs = []

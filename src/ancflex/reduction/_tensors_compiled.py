@@ -20,10 +20,16 @@ vector basis (:class:`~ancflex.reduction.ecsw.PointECSWForce`): per sampled memb
 ``s = w_p C E``, the force ``sum_p A_p^T g_p`` (``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x
 + s_1 r_y``) and the exact tangent ``sum_p w_p J_p^T C J_p + A_p^T (S_p ⊗ I) A_p`` (material
 part as ``(L^T J)^T (L^T J)`` with ``C = L L^T``; all points stacked in one BLAS product).
-Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = [A (P, 2, dim, n), B (P, 2,
-dim, m)]`` with ``B[p, a, i, k] = A[p, a, i, cols_i[k]]`` (``cols_i``: the columns with an
-``i`` component, padded to a common width ``m`` with zero coefficients), ``pidx = [m,
-cols (dim, m)]``, ``bvec = [C (9), L (9), (E0_p (3), w_p) per point]``.
+The force is evaluated with the points innermost: the basis columns are split into
+Kronecker triples (a scalar field copied to x, y, z, as the boundary constraint modes: two
+coefficient rows ``alpha`` per point, shared by the three directions) and the other columns
+(six rows ``beta`` per point); the gradients of all points are then a few long row
+combinations (eight columns per pass), the forces long dot products with the per-point
+coefficients ``g`` (no short per-point loops, no horizontal sums per point).
+Layout: ``nrs = n``, ``ms = P``, ``idx = 0..n-1``, ``data = [A (P, 2, dim, n), beta (nv, 2
+dim, P), alpha (ns, 2, P)]``, ``pidx = [ns, nv, Kronecker columns (ns, 3), other columns
+(nv)]``, ``bvec = [C (9), L (9), (E0_p (3), w_p) per point, the same (4, P) points
+innermost]`` (``dim = 3``: plates).
 """
 from __future__ import annotations
 
@@ -79,31 +85,249 @@ def tensor_arrays(force) -> tuple | None:
 
 def point_arrays(force) -> tuple:
     """Flat kernel data (one kind-2 component) of a :class:`~ancflex.reduction.ecsw.PointECSWForce`."""
+    from ..errors import InputError
     pts = force.points
     P, _, d, n = pts.A.shape
+    if d != 3:
+        raise InputError(f"point ECSW kernel: plates are spatial (dim 3), got dim {d}")
     ww = np.asarray(force.w * pts.W, dtype=float)
-    per = np.concatenate([pts.E0, ww[:, None]], axis=1).ravel()
+    per = np.concatenate([pts.E0, ww[:, None]], axis=1)
     bvec = np.concatenate([np.asarray(pts.C, dtype=float).ravel(),
-                           np.asarray(pts.Lc, dtype=float).ravel(), per])
+                           np.asarray(pts.Lc, dtype=float).ravel(), per.ravel(), per.T.ravel()])
     A = np.ascontiguousarray(pts.A, dtype=float)
-    # per direction i the columns whose field has an i component: Kronecker columns (the
-    # constraint modes, T_s ⊗ I) have one direction only, so the gradients and the force
-    # are evaluated on the packed blocks A[:, :, i, cols_i] (fewer multiply-adds, less memory)
-    cols = [np.flatnonzero(np.any(A[:, :, i, :] != 0.0, axis=(0, 1))) for i in range(d)]
-    m = max(c.size for c in cols)
-    B = np.zeros((P, 2, d, m))          # padded to a common width with zero coefficients
-    cpad = np.zeros((d, m), dtype=np.int64)
-    for i, c in enumerate(cols):
-        B[:, :, i, :c.size] = A[:, :, i][:, :, c]
-        cpad[i, :c.size] = c
-    data = np.concatenate([A.ravel(), B.ravel()])
-    pidx = np.concatenate([[m], cpad.ravel()]).astype(np.int64)
+    scols, vcols = _split_columns(A)
+    # points innermost ("structure of arrays"): the gradients of all points are long
+    # contiguous combinations of rows, the forces long dot products (module docstring)
+    beta = np.ascontiguousarray(A[:, :, :, vcols].reshape(P, 2 * d, vcols.size).transpose(2, 1, 0))
+    alpha = np.ascontiguousarray(A[:, :, 0, scols[:, 0]].transpose(2, 1, 0))     # (ns, 2, P)
+    data = np.concatenate([A.ravel(), beta.ravel(), alpha.ravel()])
+    pidx = np.concatenate([[scols.shape[0], vcols.size], scols.ravel(), vcols]).astype(np.int64)
     return (np.array([2], dtype=np.int64), np.array([n], dtype=np.int64),
             np.array([P], dtype=np.int64), np.zeros(1),
             np.arange(n, dtype=np.int64), np.array([0, n], dtype=np.int64),
             data, np.array([0, data.size], dtype=np.int64),
             bvec, np.array([0, bvec.size], dtype=np.int64),
             pidx, np.array([0, pidx.size], dtype=np.int64), int(d))
+
+
+def _split_columns(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Columns of the point gradients ``A`` (P, 2, 3, n): Kronecker triples (a scalar field
+    copied to x, y, z: one direction each, the same coefficients; ``(ns, 3)``, column of
+    direction ``i`` in column ``i``) and the other columns (``nv``).  Columns that are zero at
+    every sampled point are left out (they get no force)."""
+    n = A.shape[3]
+    nz = np.any(A != 0.0, axis=(0, 1))                  # (3, n)
+    single: dict = {}
+    vec = []
+    for c in range(n):
+        dirs = np.flatnonzero(nz[:, c])
+        if dirs.size == 0:
+            continue
+        if dirs.size == 1:
+            i = int(dirs[0])
+            single.setdefault(A[:, :, i, c].tobytes(), ([], [], []))[i].append(c)
+        else:
+            vec.append(c)
+    triples = []
+    for lists in single.values():
+        k = min(len(x) for x in lists)
+        triples += [[lists[0][j], lists[1][j], lists[2][j]] for j in range(k)]
+        for x in lists:
+            vec += x[k:]
+    scols = np.array(sorted(triples), dtype=np.int64).reshape(-1, 3)
+    return scols, np.array(sorted(vec), dtype=np.int64)
+
+
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
+def _points_gradients(e, ten, ci, R):
+    """``R[(a, i), p]`` = component ``i`` of ``r_x`` (a = 0) / ``r_y`` (a = 1) at every point:
+    the Kronecker columns (two coefficient rows, three directions) and the other columns
+    (six rows), each as a few long row combinations (8 columns per pass over ``R``)."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    n, P = nrs[ci], ms[ci]
+    i0, d0, p0 = io[ci], do[ci], po[ci]
+    ns, nv = pidx[p0], pidx[p0 + 1]
+    N = 6 * P
+    ob = d0 + P * 6 * n
+    oa = ob + nv * N
+    bt = data[ob:oa].reshape((nv, N))
+    al = data[oa:oa + ns * 2 * P].reshape((ns, 2, P))
+    sc = pidx[p0 + 2:p0 + 2 + 3 * ns].reshape((ns, 3))
+    vc = pidx[p0 + 2 + 3 * ns:p0 + 2 + 3 * ns + nv]
+    Rf = R.reshape(N)
+    r0, r1, r2, r3, r4, r5 = R[0], R[1], R[2], R[3], R[4], R[5]
+    Rf[:] = 0.0
+    z = np.zeros(8)
+    s = 0
+    while s < ns:                                   # Kronecker columns, two at a time
+        ax0, ay0 = al[s, 0], al[s, 1]
+        u0, u1, u2 = e[idx[i0 + sc[s, 0]]], e[idx[i0 + sc[s, 1]]], e[idx[i0 + sc[s, 2]]]
+        if s + 1 < ns:
+            ax1, ay1 = al[s + 1, 0], al[s + 1, 1]
+            w0, w1, w2 = (e[idx[i0 + sc[s + 1, 0]]], e[idx[i0 + sc[s + 1, 1]]],
+                          e[idx[i0 + sc[s + 1, 2]]])
+        else:
+            ax1, ay1 = ax0, ay0
+            w0 = w1 = w2 = 0.0
+        for p in range(P):
+            a0, b0, a1, b1 = ax0[p], ay0[p], ax1[p], ay1[p]
+            r0[p] += a0 * u0 + a1 * w0
+            r1[p] += a0 * u1 + a1 * w1
+            r2[p] += a0 * u2 + a1 * w2
+            r3[p] += b0 * u0 + b1 * w0
+            r4[p] += b0 * u1 + b1 * w1
+            r5[p] += b0 * u2 + b1 * w2
+        s += 2
+    k = 0
+    while k < nv:                                   # other columns, up to 8 per pass
+        m = min(8, nv - k)
+        for j in range(m):
+            z[j] = e[idx[i0 + vc[k + j]]]
+        z0, z1, z2, z3, z4, z5, z6, z7 = z[0], z[1], z[2], z[3], z[4], z[5], z[6], z[7]
+        b0, b1, b2, b3 = bt[k], bt[k + min(1, m - 1)], bt[k + min(2, m - 1)], bt[k + min(3, m - 1)]
+        if m == 8:
+            b4, b5, b6, b7 = bt[k + 4], bt[k + 5], bt[k + 6], bt[k + 7]
+            for j in range(N):
+                Rf[j] += (b0[j] * z0 + b1[j] * z1 + b2[j] * z2 + b3[j] * z3
+                          + b4[j] * z4 + b5[j] * z5 + b6[j] * z6 + b7[j] * z7)
+        elif m >= 4:
+            for j in range(N):
+                Rf[j] += b0[j] * z0 + b1[j] * z1 + b2[j] * z2 + b3[j] * z3
+            m = 4
+        elif m >= 2:
+            for j in range(N):
+                Rf[j] += b0[j] * z0 + b1[j] * z1
+            m = 2
+        else:
+            for j in range(N):
+                Rf[j] += b0[j] * z0
+        k += m
+
+
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
+def _points_stress(ten, ci, R, G, S):
+    """Strains, weighted plane-stress forces ``S[:, p] = w_p C E_p`` and the gradient
+    coefficients ``G[(a, i), p]`` (``g_x = s_0 r_x + s_2 r_y``, ``g_y = s_2 r_x + s_1 r_y``)
+    of every point; returns the energy ``sum_p w_p E_p.C E_p / 2``."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    P = ms[ci]
+    b0 = bo[ci]
+    o = b0 + 18 + 4 * P                       # E0 and w, points innermost
+    E0x, E0y, E0xy, W = (bvec[o:o + P], bvec[o + P:o + 2 * P], bvec[o + 2 * P:o + 3 * P],
+                         bvec[o + 3 * P:o + 4 * P])
+    c00, c01, c02 = bvec[b0], bvec[b0 + 1], bvec[b0 + 2]
+    c10, c11, c12 = bvec[b0 + 3], bvec[b0 + 4], bvec[b0 + 5]
+    c20, c21, c22 = bvec[b0 + 6], bvec[b0 + 7], bvec[b0 + 8]
+    r0, r1, r2, r3, r4, r5 = R[0], R[1], R[2], R[3], R[4], R[5]
+    U = 0.0
+    for p in range(P):
+        rx0, rx1, rx2, ry0, ry1, ry2 = r0[p], r1[p], r2[p], r3[p], r4[p], r5[p]
+        e0 = 0.5 * (rx0 * rx0 + rx1 * rx1 + rx2 * rx2) - E0x[p]
+        e1 = 0.5 * (ry0 * ry0 + ry1 * ry1 + ry2 * ry2) - E0y[p]
+        e2 = (rx0 * ry0 + rx1 * ry1 + rx2 * ry2) - E0xy[p]
+        ww = W[p]
+        n0 = c00 * e0 + c01 * e1 + c02 * e2
+        n1 = c10 * e0 + c11 * e1 + c12 * e2
+        n2 = c20 * e0 + c21 * e1 + c22 * e2
+        U += 0.5 * ww * (e0 * n0 + e1 * n1 + e2 * n2)
+        s0, s1, s2 = ww * n0, ww * n1, ww * n2
+        S[0, p] = s0
+        S[1, p] = s1
+        S[2, p] = s2
+        G[0, p] = s0 * rx0 + s2 * ry0
+        G[1, p] = s0 * rx1 + s2 * ry1
+        G[2, p] = s0 * rx2 + s2 * ry2
+        G[3, p] = s2 * rx0 + s1 * ry0
+        G[4, p] = s2 * rx1 + s1 * ry1
+        G[5, p] = s2 * rx2 + s1 * ry2
+    return U
+
+
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
+def _points_forces(ten, ci, G, F):
+    """``F += sum_p A_p^T g_p``: per column one long dot product with ``G`` (8 columns per
+    pass; Kronecker columns two scalars at a time, three directions each)."""
+    kinds, nrs, ms, cs, idx, io, data, do, bvec, bo, pidx, po, d = ten
+    n, P = nrs[ci], ms[ci]
+    i0, d0, p0 = io[ci], do[ci], po[ci]
+    ns, nv = pidx[p0], pidx[p0 + 1]
+    N = 6 * P
+    ob = d0 + P * 6 * n
+    oa = ob + nv * N
+    bt = data[ob:oa].reshape((nv, N))
+    al = data[oa:oa + ns * 2 * P].reshape((ns, 2, P))
+    sc = pidx[p0 + 2:p0 + 2 + 3 * ns].reshape((ns, 3))
+    vc = pidx[p0 + 2 + 3 * ns:p0 + 2 + 3 * ns + nv]
+    Gf = G.reshape(N)
+    k = 0
+    while k + 8 <= nv:
+        b0, b1, b2, b3 = bt[k], bt[k + 1], bt[k + 2], bt[k + 3]
+        b4, b5, b6, b7 = bt[k + 4], bt[k + 5], bt[k + 6], bt[k + 7]
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+        for j in range(N):
+            gj = Gf[j]
+            s0 += b0[j] * gj
+            s1 += b1[j] * gj
+            s2 += b2[j] * gj
+            s3 += b3[j] * gj
+            s4 += b4[j] * gj
+            s5 += b5[j] * gj
+            s6 += b6[j] * gj
+            s7 += b7[j] * gj
+        F[idx[i0 + vc[k]]] += s0
+        F[idx[i0 + vc[k + 1]]] += s1
+        F[idx[i0 + vc[k + 2]]] += s2
+        F[idx[i0 + vc[k + 3]]] += s3
+        F[idx[i0 + vc[k + 4]]] += s4
+        F[idx[i0 + vc[k + 5]]] += s5
+        F[idx[i0 + vc[k + 6]]] += s6
+        F[idx[i0 + vc[k + 7]]] += s7
+        k += 8
+    while k + 4 <= nv:
+        b0, b1, b2, b3 = bt[k], bt[k + 1], bt[k + 2], bt[k + 3]
+        s0 = s1 = s2 = s3 = 0.0
+        for j in range(N):
+            gj = Gf[j]
+            s0 += b0[j] * gj
+            s1 += b1[j] * gj
+            s2 += b2[j] * gj
+            s3 += b3[j] * gj
+        F[idx[i0 + vc[k]]] += s0
+        F[idx[i0 + vc[k + 1]]] += s1
+        F[idx[i0 + vc[k + 2]]] += s2
+        F[idx[i0 + vc[k + 3]]] += s3
+        k += 4
+    while k < nv:
+        b0 = bt[k]
+        s0 = 0.0
+        for j in range(N):
+            s0 += b0[j] * Gf[j]
+        F[idx[i0 + vc[k]]] += s0
+        k += 1
+    g0, g1, g2, g3, g4, g5 = G[0], G[1], G[2], G[3], G[4], G[5]
+    s = 0
+    while s < ns:
+        ax, ay = al[s, 0], al[s, 1]
+        two = s + 1 < ns
+        bx, by = (al[s + 1, 0], al[s + 1, 1]) if two else (ax, ay)
+        a0 = a1 = a2 = c0 = c1 = c2 = 0.0
+        for p in range(P):
+            axp, ayp, bxp, byp = ax[p], ay[p], bx[p], by[p]
+            h0, h1, h2, h3, h4, h5 = g0[p], g1[p], g2[p], g3[p], g4[p], g5[p]
+            a0 += axp * h0 + ayp * h3
+            a1 += axp * h1 + ayp * h4
+            a2 += axp * h2 + ayp * h5
+            c0 += bxp * h0 + byp * h3
+            c1 += bxp * h1 + byp * h4
+            c2 += bxp * h2 + byp * h5
+        F[idx[i0 + sc[s, 0]]] += a0
+        F[idx[i0 + sc[s, 1]]] += a1
+        F[idx[i0 + sc[s, 2]]] += a2
+        if two:
+            F[idx[i0 + sc[s + 1, 0]]] += c0
+            F[idx[i0 + sc[s + 1, 1]]] += c1
+            F[idx[i0 + sc[s + 1, 2]]] += c2
+        s += 2
 
 
 @njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
@@ -114,75 +338,32 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
     n = nrs[ci]
     P = ms[ci]
     i0, d0, b0 = io[ci], do[ci], bo[ci]
+    R = np.empty((6, P))
+    G = np.empty((6, P))
+    S = np.empty((3, P))
+    _points_gradients(e, ten, ci, R)
+    Uel = _points_stress(ten, ci, R, G, S)
+    if energy_only:
+        return Uel
+    _points_forces(ten, ci, G, F)
+    if not want_k:
+        return Uel
+    # exact tangent sum_p w_p J_p^T C J_p + A_p^T (S_p ⊗ I) A_p as one product U^T V
     nd = 2 * d
-    x = np.empty(n)
-    for k in range(n):
-        x[k] = e[idx[i0 + k]]
-    # per direction i the packed rows B[p, (a, i), k] = A[p, a, i, cols_i[k]] (layout in
-    # point_arrays); gradients and force in one pass over each point's rows (read once)
-    p0 = po[ci]
-    m = pidx[p0]
-    off = d0 + P * nd * n
-    B = data[off:off + P * nd * m].reshape((P, nd, m))
-    xs = np.empty((d, m))
-    for i in range(d):
-        for k in range(m):
-            xs[i, k] = x[pidx[p0 + 1 + i * m + k]]
-    Gd = np.zeros((d, m))
-    r = np.empty(nd)
-    Ev = np.empty(3)
-    nv = np.empty(3)
-    J = np.empty((3, n))
     nrow = 3 + nd
-    if want_k:
-        U = np.empty((P * nrow, n))
-        V = np.empty((P * nrow, n))
-    else:
-        U = np.empty((0, n))
-        V = np.empty((0, n))
-    Uel = 0.0
+    J = np.empty((3, n))
+    U = np.empty((P * nrow, n))
+    V = np.empty((P * nrow, n))
     for p in range(P):
         base = d0 + p * nd * n
-        for i in range(d):
-            sx = 0.0
-            sy = 0.0
-            for k in range(m):
-                sx += B[p, i, k] * xs[i, k]
-                sy += B[p, d + i, k] * xs[i, k]
-            r[i] = sx
-            r[d + i] = sy
-        pb = b0 + 18 + 4 * p
-        exx = 0.0
-        eyy = 0.0
-        exy = 0.0
-        for i in range(d):
-            exx += r[i] * r[i]
-            eyy += r[d + i] * r[d + i]
-            exy += r[i] * r[d + i]
-        Ev[0] = 0.5 * exx - bvec[pb]
-        Ev[1] = 0.5 * eyy - bvec[pb + 1]
-        Ev[2] = exy - bvec[pb + 2]
-        ww = bvec[pb + 3]
-        for a in range(3):
-            nv[a] = (bvec[b0 + 3 * a] * Ev[0] + bvec[b0 + 3 * a + 1] * Ev[1]
-                     + bvec[b0 + 3 * a + 2] * Ev[2])
-        Uel += 0.5 * ww * (Ev[0] * nv[0] + Ev[1] * nv[1] + Ev[2] * nv[2])
-        if energy_only:
-            continue
-        s0, s1, s2 = ww * nv[0], ww * nv[1], ww * nv[2]
-        for i in range(d):
-            gx = s0 * r[i] + s2 * r[d + i]
-            gy = s2 * r[i] + s1 * r[d + i]
-            for k in range(m):
-                Gd[i, k] += gx * B[p, i, k] + gy * B[p, d + i, k]
-        if not want_k:
-            continue
+        ww = bvec[b0 + 18 + 4 * p + 3]
+        s0, s1, s2 = S[0, p], S[1, p], S[2, p]
         # J rows: dE_0 = r_x.A_x, dE_1 = r_y.A_y, dE_2 = r_y.A_x + r_x.A_y
         J[:, :] = 0.0
         for i in range(d):
             ax = base + i * n
             ay = base + (d + i) * n
-            rx, ry = r[i], r[d + i]
+            rx, ry = R[i, p], R[d + i, p]
             for k in range(n):
                 J[0, k] += rx * data[ax + k]
                 J[1, k] += ry * data[ay + k]
@@ -207,21 +388,12 @@ def _points_force_tangent(e, ten, ci, F, Ab, bw, scale, want_k, energy_only):
                 V[row + 3 + i, k] = s0 * axk + s2 * ayk
                 U[row + 3 + d + i, k] = ayk
                 V[row + 3 + d + i, k] = s2 * axk + s1 * ayk
-    if energy_only:
-        return Uel
-    G = np.zeros(n)
-    for i in range(d):
-        for k in range(m):
-            G[pidx[p0 + 1 + i * m + k]] += Gd[i, k]
-    for k in range(n):
-        F[idx[i0 + k]] += G[k]
-    if want_k:
-        K = np.dot(np.ascontiguousarray(U.T), V)
-        for a in range(n):
-            ga = idx[i0 + a]
-            for b in range(n):
-                gb = idx[i0 + b]
-                Ab[ga, bw + gb - ga] += scale * 0.5 * (K[a, b] + K[b, a])
+    K = np.dot(np.ascontiguousarray(U.T), V)
+    for a in range(n):
+        ga = idx[i0 + a]
+        for b in range(n):
+            gb = idx[i0 + b]
+            Ab[ga, bw + gb - ga] += scale * 0.5 * (K[a, b] + K[b, a])
     return Uel
 
 
