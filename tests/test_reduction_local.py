@@ -69,3 +69,38 @@ def test_local_run_records_switches_and_one_cluster_is_a_plain_run(setup):
     plain = simulate(red, (0.0, 0.05), 1e-3, rho_inf=0.9, progress=False)
     assert not l1.switches
     assert np.abs(l1.q - red.expand(plain.q)).max() < 1e-12
+
+
+def test_local_run_writes_switches_to_results(setup, tmp_path):
+    """A local-basis run written to results.h5 reads back row by row (full coordinates), and
+    its switches are events of the file: at every switch time the stored basis of the rows
+    changes from the switch's from-basis to its to-basis, and nowhere else."""
+    from ancflex.io.inspect import describe
+    from ancflex.io.results import read_reduction_switches, read_results
+    model, sets, lb = setup
+    path = tmp_path / "local.h5"
+    ls = simulate_local(lb, (0.0, 0.1), 2e-3, rho_inf=0.9, check_every=3, results=path)
+    assert ls.switches, "this setup is expected to switch at least once"
+    res = read_results(path)
+    np.testing.assert_array_equal(res.t, ls.t)
+    np.testing.assert_array_equal(res.q, ls.q)
+    np.testing.assert_array_equal(res.v, ls.v)
+    assert res.success and res.q.shape[1] == model.ndof
+    sw = read_reduction_switches(path)
+    assert sw["t"].size == len(ls.switches)
+    for k, s in enumerate(ls.switches):
+        assert sw["t"][k] == s.t and sw["from_basis"][k] == s.from_basis
+        assert sw["to_basis"][k] == s.to_basis
+        assert sw["position_residual"][k] == s.position_residual
+        assert sw["velocity_residual"][k] == s.velocity_residual
+        assert sw["kinetic_energy_lost"][k] == s.kinetic_energy_lost
+    basis = sw["basis"]
+    np.testing.assert_array_equal(basis, ls.basis)
+    changes = np.flatnonzero(np.diff(basis)) + 1          # first row in the new basis
+    assert changes.size == len(ls.switches)
+    for i, s in zip(changes, ls.switches):
+        assert res.t[i - 1] == s.t                         # the switch state: last row of the old basis
+        assert basis[i - 1] == s.from_basis and basis[i] == s.to_basis
+    text = describe(path)
+    assert f"local-basis switches: {len(ls.switches)}" in text
+    assert f"{ls.switches[0].from_basis} -> {ls.switches[0].to_basis}" in text

@@ -64,6 +64,16 @@ def describe(path) -> str:
         lines.append(f"events: {len(res.events)}: " + ", ".join(
             f"{e.name} at t = {e.t:.6g} s" for e in res.events[:8])
             + (" ..." if len(res.events) > 8 else ""))
+    from .results import read_reduction_switches
+    fp = Path(path) / "results.h5" if Path(path).is_dir() else Path(path)
+    sw = read_reduction_switches(fp)
+    if sw is not None:
+        ns = sw["t"].size
+        lines.append(f"local-basis switches: {ns}" + (": " if ns else "") + ", ".join(
+            f"{int(a_)} -> {int(b_)} at t = {t_:.6g} s (transfer residual {r_:.2e})"
+            for t_, a_, b_, r_ in zip(sw["t"][:8], sw["from_basis"][:8], sw["to_basis"][:8],
+                                      sw["position_residual"][:8]))
+            + (" ..." if ns > 8 else ""))
     lay = res.layout
     if lay is None:
         lines.append("model: not described in this file (written without a model)")

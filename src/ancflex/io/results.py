@@ -53,6 +53,12 @@ T_s_indptr``                              ``T_s_shape``); ``T = T_s ⊗ I_dim`` 
 ``impulse_reduced``
 ========================================  =====================================================
 
+A run with local reduced bases (:func:`ancflex.reduction.local.simulate_local`,
+``results=``) is written in full coordinates with ``/reduction/basis`` (n,) the basis of
+every row and ``/reduction/switches/{t, from_basis, to_basis, position_residual,
+velocity_residual, kinetic_energy_lost}`` (one entry per switch;
+:func:`write_reduction_switches`, :func:`read_reduction_switches`).
+
 The rows are kept in memory between flushes and written as one block per dataset (writing 13
 datasets per step cost about 4.6 ms, more than a 108-coordinate step).  The file is flushed
 every ``flush_every`` steps or ``flush_interval`` seconds (whichever comes first), at every
@@ -359,6 +365,46 @@ class ResultsWriter:
         if self._f is None:
             raise RuntimeError("ResultsWriter: call begin() first (or the file is closed)")
         return self._f
+
+
+#: fields of a basis switch of a local-basis run (``/reduction/switches``), in this order
+SWITCH_FIELDS = ("t", "from_basis", "to_basis", "position_residual", "velocity_residual",
+                 "kinetic_energy_lost")
+
+
+def write_reduction_switches(path, switches, basis=None) -> None:
+    """Store the basis switches of a local-basis run (records with the attributes of
+    :data:`SWITCH_FIELDS`, e.g. :class:`ancflex.reduction.local.Switch`) under
+    ``/reduction/switches`` of the results file ``path``, one dataset per field (one entry
+    per switch), and, when given, the basis index of every row as ``/reduction/basis``."""
+    with h5py.File(path, "a") as f:
+        g = f.require_group("reduction")
+        for name in ("switches", "basis"):
+            if name in g:
+                del g[name]
+        gs = g.create_group("switches")
+        for k in SWITCH_FIELDS:
+            dt = np.int64 if k in ("from_basis", "to_basis") else np.float64
+            gs.create_dataset(k, data=np.array([getattr(s, k) for s in switches], dtype=dt))
+        gs.attrs["description"] = (
+            "local reduced bases: at t the run moved from basis from_basis to to_basis; "
+            "position_residual = ||T' e' - q|| / ||q - q_ref||, velocity_residual = "
+            "||T' de' - v|| / ||v|| (the transfer), kinetic_energy_lost [J]")
+        if basis is not None:
+            g.create_dataset("basis", data=np.asarray(basis, dtype=np.int64))
+
+
+def read_reduction_switches(path) -> dict | None:
+    """The switches of ``/reduction/switches`` as a dict of arrays (:data:`SWITCH_FIELDS`,
+    plus ``basis`` per row when stored), or None when the file has none."""
+    with h5py.File(path, "r") as f:
+        if "reduction/switches" not in f:
+            return None
+        g = f["reduction"]
+        out = {k: g["switches"][k][()] for k in SWITCH_FIELDS}
+        if "basis" in g:
+            out["basis"] = g["basis"][()]
+        return out
 
 
 def write_model_description(f: h5py.File, model) -> None:

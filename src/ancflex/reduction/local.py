@@ -20,6 +20,12 @@ classified; when another cluster is closer by the margin ``hysteresis``, the run
 Each switch is a :class:`Switch` record (time, bases, position and velocity residuals of the
 transfer, kinetic energy lost). Integration restarts consistently (generalized-alpha computes
 the accelerations anew).
+
+Results: ``simulate_local(..., results="run.h5")`` (or :func:`write_local_results` after the
+run) writes a results file in full coordinates (the layout of :mod:`ancflex.io.results`,
+readable by ``read_results`` and ``ancflex info``) with the basis of every row under
+``/reduction/basis`` and the switches as events of the run under ``/reduction/switches``
+(:func:`ancflex.io.results.write_reduction_switches`).
 """
 from __future__ import annotations
 
@@ -127,11 +133,21 @@ class LocalSolution:
     switches: list
     wall: float
     success: bool
+    a: np.ndarray | None = None          # full accelerations T_k dde
+    lam: np.ndarray | None = None        # multipliers (NaN-padded)
+    energy: np.ndarray | None = None     # full energies at (T_k e, T_k de)
+    h: np.ndarray | None = None          # step that led to each row
+    n_newton: int = 0
+    message: str = ""
 
 
 def simulate_local(lb: LocalBases, t_span, h: float, *, check_every: int = 20,
-                   hysteresis: float = 0.1, max_switches: int = 200, **options) -> LocalSolution:
-    """Integrate with the local bases of ``lb``, switching by state (see the module docstring)."""
+                   hysteresis: float = 0.1, max_switches: int = 200, results=None,
+                   **options) -> LocalSolution:
+    """Integrate with the local bases of ``lb``, switching by state (see the module docstring).
+
+    ``results``: a path; the run is written there by :func:`write_local_results` (full
+    coordinates, the basis of every row, the switches under ``/reduction/switches``)."""
     import time
 
     from ..integrate import simulate
@@ -141,6 +157,9 @@ def simulate_local(lb: LocalBases, t_span, h: float, *, check_every: int = 20,
     q, v = m.initial_state()
     k, _ = lb.classify(q)
     ts, qs, vs, ks, switches = [], [], [], [], []
+    accs, lams, ens, hs = [], [], [], []
+    n_newton = 0
+    message = ""
     wall0 = time.perf_counter()
     success = True
     t = t0
@@ -168,6 +187,13 @@ def simulate_local(lb: LocalBases, t_span, h: float, *, check_every: int = 20,
         qs.append(Qf[s0:])
         vs.append(Vf[s0:])
         ks.append(np.full(sol.t.size - s0, k))
+        accs.append(red.expand(sol.a)[s0:])
+        lams.append(sol.lam[s0:])
+        ens.append(sol.energy[s0:] if sol.energy is not None
+                   else np.full(sol.t.size - s0, np.nan))
+        hs.append(sol.h[s0:])
+        n_newton += int(sol.stats.get("n_newton", 0))
+        message = sol.message
         first = False
         if not sol.success:
             success = False
@@ -186,5 +212,44 @@ def simulate_local(lb: LocalBases, t_span, h: float, *, check_every: int = 20,
                                float(np.linalg.norm(v2 - v) / max(np.linalg.norm(v), 1e-300)),
                                ke_old - ke_new))
         k = j
-    return LocalSolution(np.concatenate(ts), np.concatenate(qs), np.concatenate(vs),
-                         np.concatenate(ks), switches, time.perf_counter() - wall0, success)
+    width = max(x.shape[1] for x in lams)
+    lam = np.concatenate([np.pad(x, ((0, 0), (0, width - x.shape[1])), constant_values=np.nan)
+                          for x in lams])
+    ls = LocalSolution(np.concatenate(ts), np.concatenate(qs), np.concatenate(vs),
+                       np.concatenate(ks), switches, time.perf_counter() - wall0, success,
+                       a=np.concatenate(accs), lam=lam, energy=np.concatenate(ens),
+                       h=np.concatenate(hs), n_newton=n_newton, message=message)
+    if results is not None:
+        write_local_results(results, lb, ls, metadata={"h": float(h), "check_every": int(check_every),
+                                                       "hysteresis": float(hysteresis)})
+    return ls
+
+
+def write_local_results(path, lb: LocalBases, ls: LocalSolution, *, metadata: dict | None = None) -> None:
+    """Write a local-basis run to the results file ``path``: every row in full coordinates
+    (``/t, /q, /v, /a, /lam, /energy, /h`` as :class:`~ancflex.io.results.ResultsWriter`
+    writes them, with the model description), the basis of every row (``/reduction/basis``)
+    and the switches (``/reduction/switches``: time, from and to basis, position and
+    velocity residual of the transfer, kinetic energy lost)."""
+    from ..io.results import ResultsWriter, write_reduction_switches
+    model = lb.model
+    meta = {"method": "generalized-alpha, local reduced bases", "local_bases": len(lb.bases),
+            "local_bases_ndof": np.array([b.ndof for b in lb.bases], dtype=np.int64),
+            "t0": float(ls.t[0]), "t_end": float(ls.t[-1])}
+    meta.update(metadata or {})
+    with ResultsWriter(path, model=model) as w:
+        w.begin(model.ndof, metadata=meta)
+        n = ls.t.size
+        lam = ls.lam if ls.lam is not None else np.zeros((n, 0))
+        for i in range(n):
+            li = lam[i]
+            w.append(ls.t[i], ls.q[i], ls.v[i],
+                     ls.a[i] if ls.a is not None else np.full(model.ndof, np.nan),
+                     li[~np.isnan(li)],
+                     energy=np.nan if ls.energy is None else float(ls.energy[i]),
+                     h=np.nan if ls.h is None else float(ls.h[i]))
+        w.finish(status=0 if ls.success else -1,
+                 message=ls.message or ("end reached" if ls.success else "failed"),
+                 stats={"n_steps": n - 1, "n_newton": ls.n_newton,
+                        "n_switches": len(ls.switches), "wall_time": ls.wall})
+    write_reduction_switches(path, ls.switches, basis=ls.basis)
