@@ -105,7 +105,7 @@ def steps_for(N):
     return 300 if N <= 100 else (100 if N <= 300 else 20)
 
 
-def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 2) -> None:
+def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 3) -> None:
     import os
     import pathlib
     import warnings
@@ -130,11 +130,14 @@ def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 2) -> None:
         sols = {}
         for compiled in (True, False):
             best = cbest = None
+            walls, cpus = [], []
             for _ in range(repeat if compiled else 1):
                 w0, c0 = time.perf_counter(), time.process_time()
                 sol = simulate(system, (0.0, t_end), h, progress=False, newton=newton,
                                compiled=compiled, **opts)
                 wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                walls.append(wall)
+                cpus.append(cpu)
                 best = wall if best is None else min(best, wall)
                 cbest = cpu if cbest is None else min(cbest, cpu)
             sols[compiled] = sol
@@ -144,6 +147,11 @@ def reduced_plate(h: float = 1e-3, t_end: float = 1.0, repeat: int = 2) -> None:
                   f"{best / st['n_steps'] * 1e6:8.1f} {t_end / best:11.1f} "
                   f"{cbest / st['n_steps'] * 1e6:11.1f} {t_end / cbest:12.1f} {st['n_newton']:7d} "
                   f"{st['n_jac']:6d} | {diff}", flush=True)
+            if compiled and repeat > 1:
+                print(f"{'':>19} x real time over {repeat} runs: wall "
+                      f"{', '.join(f'{t_end / w:.1f}' for w in walls)}; CPU "
+                      f"{', '.join(f'{t_end / c:.1f}' for c in cpus)}", flush=True)
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.1f}")
 
 
 def main(argv):

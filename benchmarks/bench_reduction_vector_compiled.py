@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import sys
 import time
 import warnings
@@ -53,6 +54,7 @@ def main(argv=None):
                     help="full and compiled reduced runs (the fastest of each counts)")
     a = ap.parse_args(argv)
     n = a.mesh
+    load0 = os.getloadavg()[0]
     with threadpool_limits(1):
         t0 = time.perf_counter()
         sets = []
@@ -75,9 +77,13 @@ def main(argv=None):
                  newton="modified", compiled=True)
         print(f"compiled path warm-up (numba cache load or compile): {time.perf_counter() - t2:.1f} s")
 
+        cpu = {}
+
         def run(system, compiled):
+            c0 = time.process_time()
             sol = simulate(system, (0.0, a.T), a.h, rho_inf=S.RHO_INF, progress=False,
                            newton="modified", compiled=compiled)
+            cpu.setdefault((id(system), compiled), []).append(time.process_time() - c0)
             assert sol.stats["compiled"] is (compiled is True), sol.stats["compiled"]
             P = (sol.q @ red.T[idx].T) if system is red else sol.q[:, idx]
             return sol.stats["wall_time"], P.reshape(-1, 4, 3), sol.stats["n_newton"]
@@ -110,7 +116,13 @@ def main(argv=None):
     print(f"full runs: {', '.join(f'{w:.3f}' for w in full_walls)} s; compiled reduced runs: "
           f"{', '.join(f'{w:.3f}' for w in walls)} s (the fastest of each counts)")
     print(f"full / reduced compiled: {full_wall / min(walls):.1f}x (spread "
-          f"{min(full_walls) / max(walls):.1f}-{max(full_walls) / min(walls):.1f}x)")
+          f"{min(full_walls) / max(walls):.1f}-{max(full_walls) / min(walls):.1f}x); median "
+          f"{np.median(full_walls) / np.median(walls):.1f}x")
+    cf, cr = cpu[(id(model), "auto")], cpu[(id(red), True)]
+    print(f"CPU time (process_time, whole simulate call): full {', '.join(f'{c:.3f}' for c in cf)} s; "
+          f"reduced compiled {', '.join(f'{c:.3f}' for c in cr)} s; best {min(cf) / min(cr):.1f}x, "
+          f"median {np.median(cf) / np.median(cr):.1f}x")
+    print(f"load average (1 min) at the start / end: {load0:.1f} / {os.getloadavg()[0]:.1f}")
     ff, fr = fixed
     print(f"fixed cost of a 4-step run: full {ff * 1e3:.1f} ms, reduced compiled {fr * 1e3:.1f} ms; "
           f"per step without it: {(full_wall - ff) / (min(walls) - fr):.1f}x")

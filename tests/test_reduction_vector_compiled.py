@@ -164,3 +164,39 @@ def test_other_vector_forces_keep_the_python_path(train, caplog):
     red.nonlinear = VectorProjectedForce(red)
     with pytest.raises(InputError, match="VectorProjectedForce"):
         GeneralizedAlpha(red, 0.0, 1e-3, 1e-3, compiled=True)
+
+
+@pytest.mark.parametrize("n, bw", [(33, 32), (40, 7), (1, 0)])
+def test_symmetric_band_factorisation_equals_lu(n, bw):
+    """The LDL^T used for the symmetric iteration matrices of reduced models gives the
+    factors of the band LU (U = D L^T in the same storage) and solves A x = b."""
+    from numba import njit
+
+    from ancflex.integrate import _compiled as C
+
+    @njit
+    def factor(L, bw, sym):
+        return C._band_ldlt(L, bw) if sym else C._band_lu(L, bw)
+
+    @njit
+    def solve(L, bw, b):
+        C._band_solve(L, bw, b)
+
+    rng = np.random.default_rng(n + bw)
+    A = np.zeros((n, n))
+    for i in range(n):
+        for j in range(max(0, i - bw), i + 1):
+            A[i, j] = A[j, i] = rng.standard_normal()
+    A += (2.0 * bw + 2.0) * np.eye(n)          # pivots away from zero (no pivoting)
+    Ab = np.zeros((n, 2 * bw + 1))
+    for i in range(n):
+        for j in range(max(0, i - bw), min(n, i + bw + 1)):
+            Ab[i, bw + j - i] = A[i, j]
+    L1, L2 = Ab.copy(), Ab.copy()
+    r1, r2 = factor(L1, bw, False), factor(L2, bw, True)
+    assert r2 == pytest.approx(r1, rel=1e-13)
+    assert np.abs(L1 - L2).max() <= 1e-13 * np.abs(L1).max()
+    b = rng.standard_normal(n)
+    x = b.copy()
+    solve(L2, bw, x)
+    assert np.abs(A @ x - b).max() <= 1e-12 * np.abs(b).max()

@@ -77,7 +77,7 @@ class CompiledSystem:
 
     ``sysd`` is the tuple handed to the compiled code: ``(Mb, Kcb, qref, kshift, f0, Fvar,
     eref, Fpot, ray, Msb, Kcsb)`` (``ray = [alpha, beta, e_ref is q_ref, scalar band width,
-    dim]``; ``Msb``, ``Kcsb`` the scalar bands of ``M = m ⊗ I``, ``K_c = k ⊗ I``); ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
+    dim(, symmetric iteration matrix: factorised by LDL^T)]``; ``Msb``, ``Kcsb`` the scalar bands of ``M = m ⊗ I``, ``K_c = k ⊗ I``); ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
     returning the active-set description (:class:`CompiledConstraints` or a reason string).
     """
 
@@ -265,7 +265,7 @@ def _describe_reduced(red) -> CompiledSystem | str:
     bws = ms.shape[0] - 1
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
             f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
-            np.array([float(a), float(b), 0.0, float(bws), float(model.dim)]),
+            np.array([float(a), float(b), 0.0, float(bws), float(model.dim), 1.0]),
             _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws))
 
     def cons():
@@ -311,7 +311,7 @@ def describe_vector_reduced(red) -> CompiledSystem | str:
     e_ref = np.array(red.e_ref, dtype=float)
     kshift = np.array(red._fc0, dtype=float) - red.constant_stiffness() @ e_ref
     sysd = (Mb, Kcb, e_ref, kshift, f0, np.ascontiguousarray(Fvar), e_ref.copy(), Fpot,
-            np.array([float(a), float(b), 1.0, float(bw), 1.0]), Mb, Kcb)
+            np.array([float(a), float(b), 1.0, float(bw), 1.0, 1.0]), Mb, Kcb)
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,
@@ -444,6 +444,39 @@ def _band_lu(L, bw):
             L[i, bw + k - i] = lik
             for j in range(k + 1, i1):
                 L[i, bw + j - i] -= lik * L[k, bw + j - k]
+    if n == 0:
+        return 1.0
+    return pmin / pmax if pmax > 0.0 else 0.0
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _band_ldlt(L, bw):
+    """:func:`_band_lu` of a symmetric band matrix: the same factors (``U = D L^T``, stored
+    as by :func:`_band_lu`, so :func:`_band_solve` applies) from the upper triangle only,
+    half the work; returns ``min|pivot| / max|pivot|``.  Used when the description marks
+    the iteration matrix symmetric (``ray[5]``: reduced models, symmetrised tangents)."""
+    n = L.shape[0]
+    pmin = np.inf
+    pmax = 0.0
+    for k in range(n):
+        piv = L[k, bw]
+        ap = abs(piv)
+        pmin = min(pmin, ap)
+        pmax = max(pmax, ap)
+        if piv == 0.0:
+            return 0.0
+        i1 = min(n, k + bw + 1)
+        rk = L[k, bw:bw + i1 - k]                  # U[k, k:i1]
+        for i in range(k + 1, i1):
+            lik = rk[i - k] / piv                  # L[i, k] = U[k, i] / U[k, k]
+            L[i, bw + k - i] = lik
+            if lik == 0.0:
+                continue
+            m = i1 - i
+            ri = L[i, bw:bw + m]                   # upper part of row i
+            ki = rk[i - k:i - k + m]
+            for t in range(m):
+                ri[t] -= lik * ki[t]
     if n == 0:
         return 1.0
     return pmin / pmax if pmax > 0.0 else 0.0
@@ -587,6 +620,8 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work, sc
             j = free[jj]
             if abs(j - i) <= bw:
                 LU[ii, bw + jj - ii] = A[i, bw + j - i]
+    if ray.size > 5 and ray[5] != 0.0:
+        return _band_ldlt(LU, bw)
     return _band_lu(LU, bw)
 
 

@@ -53,7 +53,10 @@ def tensor_arrays(force) -> tuple | None:
     for tc in force.components:
         if tc.method == "quartic":
             kinds.append(0)
-            data.append(tc.U4.ravel())
+            # U4 rows (a <= b), columns (c, e); then the same transposed, U4T[e, ((a <= b), c)]
+            # (the tangent's contraction with Y as long row combinations)
+            U4 = np.asarray(tc.U4, dtype=float)
+            data.append(np.concatenate([U4.ravel(), U4.reshape(-1, tc.nr).T.ravel()]))
             bvec.append(np.asarray(tc.b, dtype=float).ravel())
             ms.append(0)
         elif tc.method == "gauss":
@@ -439,6 +442,17 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
                     Sig[a, b] += ek * data[base + a * nr + b]
 
 
+@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True, inline='always')
+def _rows3(Km, r0, y0, y1, y2, z):
+    """``Km[r0 + i] += y_i z`` for i = 0, 1, 2 in one pass over ``z``."""
+    k0, k1, k2 = Km[r0], Km[r0 + 1], Km[r0 + 2]
+    for x in range(z.size):
+        zx = z[x]
+        k0[x] += y0 * zx
+        k1[x] += y1 * zx
+        k2[x] += y2 * zx
+
+
 @njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
 def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
     """Add ``T^T Q_nl(T e)`` to ``F`` and, when ``want_k``, ``scale * T^T K_t T`` to ``Ab``;
@@ -470,21 +484,53 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
         nn = nr * nr
         if kinds[ci] == 0:
             npk = nr * (nr + 1) // 2
-            # Zh[(p, c), j] = sum_e U4[p, c, e] Y[e, j]: one BLAS product
-            Zh = np.dot(data[d0:d0 + npk * nn].reshape((npk * nr, nr)), Y)
-            # W[b, (a, c, j)] = Zh[(p(a, b), c), j], then Km[(a, i), (c, j)] = sum_b Y[b, i] W
-            W = np.empty((nr, nr * nd))
+            M = npk * nr
+            U4T = data[d0 + npk * nn:d0 + 2 * npk * nn].reshape((nr, M))
+            # Zh[j, (p, c)] = sum_e Y[e, j] U4[p, c, e] (p: the packed pair a <= b): long
+            # row combinations of U4T
+            ZhT = np.zeros((d, M))
+            for e_ in range(nr):
+                u = U4T[e_]
+                if d == 3:                      # spatial: one pass over the row
+                    z0, z1, z2 = ZhT[0], ZhT[1], ZhT[2]
+                    y0, y1, y2 = Y[e_, 0], Y[e_, 1], Y[e_, 2]
+                    for x in range(M):
+                        ux = u[x]
+                        z0[x] += y0 * ux
+                        z1[x] += y1 * ux
+                        z2[x] += y2 * ux
+                    continue
+                for j in range(d):
+                    zj = ZhT[j]
+                    y = Y[e_, j]
+                    for x in range(M):
+                        zj[x] += y * u[x]
+            Zh = np.empty((npk, nd))            # rows p, columns (c, j)
+            for p in range(npk):
+                for c in range(nr):
+                    for j in range(d):
+                        Zh[p, c * d + j] = ZhT[j, p * nr + c]
+            # Km[(a, i), (c, j)] = sum_b Y[b, i] Zh[p(a, b), (c, j)]: every packed pair
+            # p = (a, b) serves row block a (with Y[b]) and, if a != b, row block b (with Y[a])
             for a in range(nr):
-                for b in range(nr):
-                    p = pidx[p0 + a * nr + b]
-                    for c in range(nr):
-                        for j in range(d):
-                            W[b, a * nd + c * d + j] = Zh[p * nr + c, j]
-            KmT = np.dot(np.ascontiguousarray(Y.T), W)
-            for a in range(nr):
-                for i in range(d):
-                    for cj in range(nd):
-                        Km[a * d + i, cj] = KmT[i, a * nd + cj]
+                for b in range(a, nr):
+                    zr = Zh[pidx[p0 + a * nr + b]]
+                    if d == 3:
+                        _rows3(Km, a * 3, Y[b, 0], Y[b, 1], Y[b, 2], zr)
+                        if b != a:
+                            _rows3(Km, b * 3, Y[a, 0], Y[a, 1], Y[a, 2], zr)
+                        continue
+                    for i in range(d):
+                        ra = Km[a * d + i]
+                        y = Y[b, i]
+                        for x in range(nd):
+                            ra[x] += y * zr[x]
+                    if b != a:
+                        for i in range(d):
+                            rb = Km[b * d + i]
+                            y = Y[a, i]
+                            for x in range(nd):
+                                rb[x] += y * zr[x]
         else:
             GY = np.empty(nd)
             for k in range(ms[ci]):
@@ -502,11 +548,16 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
             for c in range(nr):
                 for i in range(d):
                     Km[a * d + i, c * d + i] += Sig[a, c]
+        # symmetrised into the band: each pair (r, c >= r) once, written to both halves
+        hs = 0.5 * scale
         for r in range(nd):
             gr = idx[i0 + r]
-            for c in range(nd):
+            for c in range(r, nd):
+                v = hs * (Km[r, c] + Km[c, r])
                 gc = idx[i0 + c]
-                Ab[gr, bw + gc - gr] += scale * 0.5 * (Km[r, c] + Km[c, r])
+                Ab[gr, bw + gc - gr] += v
+                if c != r:
+                    Ab[gc, bw + gr - gc] += v
     return U
 
 
