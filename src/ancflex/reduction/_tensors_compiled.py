@@ -55,8 +55,13 @@ def tensor_arrays(force) -> tuple | None:
             kinds.append(0)
             # U4 rows (a <= b), columns (c, e); then the same transposed, U4T[e, ((a <= b), c)]
             # (the tangent's contraction with Y as long row combinations)
+            # and U4pp[p, q] = w_q U4[p, (c, e)] over the pairs q = (c <= e) (w_q = 2 off the
+            # diagonal: S is symmetric), for the stress U4 : S at half the cost
             U4 = np.asarray(tc.U4, dtype=float)
-            data.append(np.concatenate([U4.ravel(), U4.reshape(-1, tc.nr).T.ravel()]))
+            iu = np.triu_indices(tc.nr)
+            U4pp = U4[:, iu[0] * tc.nr + iu[1]] * np.where(iu[0] == iu[1], 1.0, 2.0)[None, :]
+            data.append(np.concatenate([U4.ravel(), U4.reshape(-1, tc.nr).T.ravel(),
+                                        U4pp.ravel()]))
             bvec.append(np.asarray(tc.b, dtype=float).ravel())
             ms.append(0)
         elif tc.method == "gauss":
@@ -423,7 +428,22 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
             S[a * nr + b] = s_
     if kinds[ci] == 0:
         npk = nr * (nr + 1) // 2
-        sig = 0.5 * np.dot(data[d0:d0 + npk * nn].reshape((npk, nn)), S)     # BLAS gemv
+        # sig = 1/2 U4 : S over the packed pairs of the symmetric S (U4pp, tensor_arrays)
+        Sp = np.empty(npk)
+        q = 0
+        for a in range(nr):
+            for b in range(a, nr):
+                Sp[q] = S[a * nr + b]
+                q += 1
+        o = d0 + 2 * npk * nn
+        U4pp = data[o:o + npk * npk].reshape((npk, npk))
+        sig = np.empty(npk)
+        for p in range(npk):
+            row = U4pp[p]
+            acc = 0.0
+            for q in range(npk):
+                acc += row[q] * Sp[q]
+            sig[p] = 0.5 * acc
         for a in range(nr):
             for b in range(nr):
                 Sig[a, b] = sig[pidx[p0 + a * nr + b]] - bvec[b0 + a * nr + b]
@@ -489,17 +509,27 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
             # Zh[j, (p, c)] = sum_e Y[e, j] U4[p, c, e] (p: the packed pair a <= b): long
             # row combinations of U4T
             ZhT = np.zeros((d, M))
-            for e_ in range(nr):
+            e_ = 0
+            while d == 3 and e_ < nr:           # spatial: four rows per pass (zero-padded)
+                z0, z1, z2 = ZhT[0], ZhT[1], ZhT[2]
+                ua, ub, uc, ud = (U4T[e_], U4T[min(e_ + 1, nr - 1)], U4T[min(e_ + 2, nr - 1)],
+                                  U4T[min(e_ + 3, nr - 1)])
+                ya0, ya1, ya2 = Y[e_, 0], Y[e_, 1], Y[e_, 2]
+                yb0 = yb1 = yb2 = yc0 = yc1 = yc2 = yd0 = yd1 = yd2 = 0.0
+                if e_ + 1 < nr:
+                    yb0, yb1, yb2 = Y[e_ + 1, 0], Y[e_ + 1, 1], Y[e_ + 1, 2]
+                if e_ + 2 < nr:
+                    yc0, yc1, yc2 = Y[e_ + 2, 0], Y[e_ + 2, 1], Y[e_ + 2, 2]
+                if e_ + 3 < nr:
+                    yd0, yd1, yd2 = Y[e_ + 3, 0], Y[e_ + 3, 1], Y[e_ + 3, 2]
+                for x in range(M):
+                    a_, b_, c_, d_ = ua[x], ub[x], uc[x], ud[x]
+                    z0[x] += ya0 * a_ + yb0 * b_ + yc0 * c_ + yd0 * d_
+                    z1[x] += ya1 * a_ + yb1 * b_ + yc1 * c_ + yd1 * d_
+                    z2[x] += ya2 * a_ + yb2 * b_ + yc2 * c_ + yd2 * d_
+                e_ += 4
+            for e_ in range(nr if d != 3 else 0):
                 u = U4T[e_]
-                if d == 3:                      # spatial: one pass over the row
-                    z0, z1, z2 = ZhT[0], ZhT[1], ZhT[2]
-                    y0, y1, y2 = Y[e_, 0], Y[e_, 1], Y[e_, 2]
-                    for x in range(M):
-                        ux = u[x]
-                        z0[x] += y0 * ux
-                        z1[x] += y1 * ux
-                        z2[x] += y2 * ux
-                    continue
                 for j in range(d):
                     zj = ZhT[j]
                     y = Y[e_, j]
@@ -550,6 +580,24 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
                     Km[a * d + i, c * d + i] += Sig[a, c]
         # symmetrised into the band: each pair (r, c >= r) once, written to both halves
         hs = 0.5 * scale
+        g0 = idx[i0]
+        contiguous = bw >= nd - 1
+        for r in range(nd):
+            if idx[i0 + r] != g0 + r:
+                contiguous = False
+        if contiguous:                  # one block of coordinates: whole rows of the band
+            for r in range(nd):
+                Km[r, r] *= scale
+                for c in range(r + 1, nd):
+                    v = hs * (Km[r, c] + Km[c, r])
+                    Km[r, c] = v
+                    Km[c, r] = v
+            for r in range(nd):
+                row = Ab[g0 + r, bw - r:bw - r + nd]
+                kr = Km[r]
+                for c in range(nd):
+                    row[c] += kr[c]
+            continue
         for r in range(nd):
             gr = idx[i0 + r]
             for c in range(r, nd):
