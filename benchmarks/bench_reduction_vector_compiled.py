@@ -13,8 +13,10 @@ Then the seed's plate is run at the same step h over 0-T:
   ``--repeat`` times, the fastest counts, after one short warm-up run that loads the numba cache (compilation is not counted; it is cached on
   disk and paid once per machine).
 
-Printed: integration wall times, Newton iterations, full / reduced ratio, and the largest
-corner error of each reduced run against the full one (in units of the plate size).
+Printed: integration wall times, Newton iterations, full / reduced ratio (best, median,
+spread), the CPU time (process_time) of the repeated runs and its ratio, the load average,
+and the largest corner error of each reduced run against the full one (in units of the
+plate size).
 All in one BLAS thread (threadpoolctl), so the ratio does not depend on the machine's cores.
 
 Run: ``python benchmarks/bench_reduction_vector_compiled.py [--mesh 8] [--T 0.1]

@@ -12,6 +12,10 @@ and ``S = Y Y^T``,
 
 force ``F = Sigma Y``, tangent symmetrised as in the NumPy code.  All components are stacked
 in flat arrays (:func:`tensor_arrays`), so one compiled function serves any number of them.
+The quartic data hold ``U4`` (rows: pairs ``a <= b``, columns ``(c, e)``), its transpose
+``U4T[e, ((a <= b), c)]`` (the tangent's contraction ``Zh = U4 Y`` as long row combinations)
+and ``U4pp`` over the packed pairs of both indices (the stress ``U4 : S`` with ``S``
+symmetric, half the work).
 
 A third kind of component (kind 2, :func:`point_arrays`) is the Gauss-point ECSW sample of a
 vector basis (:class:`~ancflex.reduction.ecsw.PointECSWForce`): per sampled membrane point
