@@ -227,3 +227,37 @@ def test_dynamic_cable_run_with_tensors_equals_run_without():
     P = np.array([red.node_positions(e) for e in sol.q])
     Pr = np.array([red.node_positions(e) for e in ref.q])
     assert np.abs(P - Pr).max() < 1e-9 * np.abs(Pr - Pr[0]).max()
+
+
+@pytest.mark.parametrize("method", ["quartic", "gauss"])
+@pytest.mark.parametrize("case", ["plate 2x2, 33 DOF", "cable 2D", "cable 3D mean", "beam3d"])
+def test_compiled_kernel_equals_numpy_tensors(case, method, rng):
+    """The compiled tensor kernel (integrator path) gives the force, the symmetrised tangent
+    and the energy of the NumPy tensors, in 2 and 3 dimensions, for both storage forms."""
+    pytest.importorskip("numba")
+    from numba import njit
+
+    from ancflex.reduction._tensors_compiled import (
+        tensor_arrays,
+        tensor_energy,
+        tensor_force_tangent,
+    )
+
+    @njit
+    def force_tangent(e, ten, F, Ab, bw):
+        return tensor_force_tangent(e, ten, F, Ab, bw, 1.0, True)
+
+    red = CASES[case]()
+    tf = ReducedTensorForce(red, method=method)
+    ten = tensor_arrays(tf)
+    n = red.ndof
+    for e in states(red, rng, n=2):
+        F0, K0 = tf.force_and_tangent(e, red.expand(e))
+        F, Ab = np.zeros(n), np.zeros((n, 2 * n - 1))
+        U = force_tangent(e, ten, F, Ab, n - 1)
+        K = np.array([Ab[i, n - 1 - i:2 * n - 1 - i] for i in range(n)])
+        assert rel(F, F0) < 1e-12
+        assert rel(K, 0.5 * (K0 + K0.T)) < 1e-12
+        assert np.array_equal(K, K.T)
+        assert U == pytest.approx(tf.energy(e), rel=1e-11)
+        assert tensor_energy(e, ten) == pytest.approx(tf.energy(e), rel=1e-11)

@@ -510,12 +510,13 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
             npk = nr * (nr + 1) // 2
             M = npk * nr
             U4T = data[d0 + npk * nn:d0 + 2 * npk * nn].reshape((nr, M))
-            # Zh[j, (p, c)] = sum_e Y[e, j] U4[p, c, e] (p: the packed pair a <= b): long
-            # row combinations of U4T
-            ZhT = np.zeros((d, M))
+            # Zh[p, (c, j)] = sum_e Y[e, j] U4[p, c, e] (p: the packed pair a <= b): long
+            # row combinations of U4T (other dim: through ZhT[j, (p, c)])
+            ZhT = np.zeros((d, M if d != 3 else 0))
+            Zh = np.zeros((npk, nd))            # rows p, columns (c, j)
+            zf = Zh.reshape(npk * nd)
             e_ = 0
             while d == 3 and e_ < nr:           # spatial: four rows per pass (zero-padded)
-                z0, z1, z2 = ZhT[0], ZhT[1], ZhT[2]
                 ua, ub, uc, ud = (U4T[e_], U4T[min(e_ + 1, nr - 1)], U4T[min(e_ + 2, nr - 1)],
                                   U4T[min(e_ + 3, nr - 1)])
                 ya0, ya1, ya2 = Y[e_, 0], Y[e_, 1], Y[e_, 2]
@@ -528,9 +529,9 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
                     yd0, yd1, yd2 = Y[e_ + 3, 0], Y[e_ + 3, 1], Y[e_ + 3, 2]
                 for x in range(M):
                     a_, b_, c_, d_ = ua[x], ub[x], uc[x], ud[x]
-                    z0[x] += ya0 * a_ + yb0 * b_ + yc0 * c_ + yd0 * d_
-                    z1[x] += ya1 * a_ + yb1 * b_ + yc1 * c_ + yd1 * d_
-                    z2[x] += ya2 * a_ + yb2 * b_ + yc2 * c_ + yd2 * d_
+                    zf[3 * x] += ya0 * a_ + yb0 * b_ + yc0 * c_ + yd0 * d_
+                    zf[3 * x + 1] += ya1 * a_ + yb1 * b_ + yc1 * c_ + yd1 * d_
+                    zf[3 * x + 2] += ya2 * a_ + yb2 * b_ + yc2 * c_ + yd2 * d_
                 e_ += 4
             for e_ in range(nr if d != 3 else 0):
                 u = U4T[e_]
@@ -539,8 +540,7 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
                     y = Y[e_, j]
                     for x in range(M):
                         zj[x] += y * u[x]
-            Zh = np.empty((npk, nd))            # rows p, columns (c, j)
-            for p in range(npk):
+            for p in range(npk if d != 3 else 0):
                 for c in range(nr):
                     for j in range(d):
                         Zh[p, c * d + j] = ZhT[j, p * nr + c]
