@@ -433,7 +433,9 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
     if kinds[ci] == 0:
         npk = nr * (nr + 1) // 2
         # sig = 1/2 U4 : S over the packed pairs of the symmetric S (U4pp, tensor_arrays)
-        Sp = np.empty(npk)
+        wk = np.empty(2 * npk)                  # one allocation: Sp, sig
+        Sp = wk[:npk]
+        sig = wk[npk:]
         q = 0
         for a in range(nr):
             for b in range(a, nr):
@@ -441,7 +443,6 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
                 q += 1
         o = d0 + 2 * npk * nn
         U4pp = data[o:o + npk * npk].reshape((npk, npk))
-        sig = np.empty(npk)
         for p in range(npk):
             row = U4pp[p]
             acc = 0.0
@@ -489,10 +490,12 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
             continue
         nr = nrs[ci]
         i0, d0, p0 = io[ci], do[ci], po[ci]
-        Y = np.empty((nr, d))
-        S = np.empty(nr * nr)
-        Sig = np.empty((nr, nr))
-        eps = np.empty(max(ms[ci], 1))
+        nn = nr * nr
+        wk = np.empty(nr * d + 2 * nn + max(ms[ci], 1))     # one allocation: Y, S, Sig, eps
+        Y = wk[:nr * d].reshape((nr, d))
+        S = wk[nr * d:nr * d + nn]
+        Sig = wk[nr * d + nn:nr * d + 2 * nn].reshape((nr, nr))
+        eps = wk[nr * d + 2 * nn:]
         _stress(e, ten, ci, Y, S, Sig, eps)
         U += _energy_of(ten, ci, S, Sig, eps)
         for a in range(nr):
@@ -504,17 +507,17 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
         if not want_k:
             continue
         nd = nr * d
-        Km = np.zeros((nd, nd))
-        nn = nr * nr
+        npk = nr * (nr + 1) // 2 if kinds[ci] == 0 else 0
+        kz = np.zeros(nd * nd + npk * nd)       # one allocation: Km, Zh
+        Km = kz[:nd * nd].reshape((nd, nd))
         if kinds[ci] == 0:
-            npk = nr * (nr + 1) // 2
             M = npk * nr
             U4T = data[d0 + npk * nn:d0 + 2 * npk * nn].reshape((nr, M))
             # Zh[p, (c, j)] = sum_e Y[e, j] U4[p, c, e] (p: the packed pair a <= b): long
             # row combinations of U4T (other dim: through ZhT[j, (p, c)])
             ZhT = np.zeros((d, M if d != 3 else 0))
-            Zh = np.zeros((npk, nd))            # rows p, columns (c, j)
-            zf = Zh.reshape(npk * nd)
+            zf = kz[nd * nd:]
+            Zh = zf.reshape((npk, nd))          # rows p, columns (c, j)
             e_ = 0
             while d == 3 and e_ < nr:           # spatial: four rows per pass (zero-padded)
                 ua, ub, uc, ud = (U4T[e_], U4T[min(e_ + 1, nr - 1)], U4T[min(e_ + 2, nr - 1)],
