@@ -467,17 +467,6 @@ def _stress(e, ten, ci, Y, S, Sig, eps):
                     Sig[a, b] += ek * data[base + a * nr + b]
 
 
-@njit(cache=True, fastmath=_FM, no_cpython_wrapper=True, inline='always')
-def _rows3(Km, r0, y0, y1, y2, z):
-    """``Km[r0 + i] += y_i z`` for i = 0, 1, 2 in one pass over ``z``."""
-    k0, k1, k2 = Km[r0], Km[r0 + 1], Km[r0 + 2]
-    for x in range(z.size):
-        zx = z[x]
-        k0[x] += y0 * zx
-        k1[x] += y1 * zx
-        k2[x] += y2 * zx
-
-
 @njit(cache=True, fastmath=_FM, no_cpython_wrapper=True)
 def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
     """Add ``T^T Q_nl(T e)`` to ``F`` and, when ``want_k``, ``scale * T^T K_t T`` to ``Ab``;
@@ -547,16 +536,33 @@ def tensor_force_tangent(e, ten, F, Ab, bw, scale, want_k):
                 for c in range(nr):
                     for j in range(d):
                         Zh[p, c * d + j] = ZhT[j, p * nr + c]
-            # Km[(a, i), (c, j)] = sum_b Y[b, i] Zh[p(a, b), (c, j)]: every packed pair
-            # p = (a, b) serves row block a (with Y[b]) and, if a != b, row block b (with Y[a])
-            for a in range(nr):
+            # Km[(a, i), (c, j)] = sum_b Y[b, i] Zh[p(a, b), (c, j)] (other dim: every
+            # packed pair p = (a, b) serves row block a (with Y[b]) and b (with Y[a]))
+            for a in range(nr if d == 3 else 0):      # spatial: four b per pass
+                k0, k1, k2 = Km[3 * a], Km[3 * a + 1], Km[3 * a + 2]
+                b = 0
+                while b < nr:
+                    za = Zh[pidx[p0 + a * nr + b]]
+                    zb = Zh[pidx[p0 + a * nr + min(b + 1, nr - 1)]]
+                    zc = Zh[pidx[p0 + a * nr + min(b + 2, nr - 1)]]
+                    zd = Zh[pidx[p0 + a * nr + min(b + 3, nr - 1)]]
+                    ya0, ya1, ya2 = Y[b, 0], Y[b, 1], Y[b, 2]
+                    yb0 = yb1 = yb2 = yc0 = yc1 = yc2 = yd0 = yd1 = yd2 = 0.0
+                    if b + 1 < nr:
+                        yb0, yb1, yb2 = Y[b + 1, 0], Y[b + 1, 1], Y[b + 1, 2]
+                    if b + 2 < nr:
+                        yc0, yc1, yc2 = Y[b + 2, 0], Y[b + 2, 1], Y[b + 2, 2]
+                    if b + 3 < nr:
+                        yd0, yd1, yd2 = Y[b + 3, 0], Y[b + 3, 1], Y[b + 3, 2]
+                    for x in range(nd):
+                        a_, b_, c_, d_ = za[x], zb[x], zc[x], zd[x]
+                        k0[x] += ya0 * a_ + yb0 * b_ + yc0 * c_ + yd0 * d_
+                        k1[x] += ya1 * a_ + yb1 * b_ + yc1 * c_ + yd1 * d_
+                        k2[x] += ya2 * a_ + yb2 * b_ + yc2 * c_ + yd2 * d_
+                    b += 4
+            for a in range(nr if d != 3 else 0):
                 for b in range(a, nr):
                     zr = Zh[pidx[p0 + a * nr + b]]
-                    if d == 3:
-                        _rows3(Km, a * 3, Y[b, 0], Y[b, 1], Y[b, 2], zr)
-                        if b != a:
-                            _rows3(Km, b * 3, Y[a, 0], Y[a, 1], Y[a, 2], zr)
-                        continue
                     for i in range(d):
                         ra = Km[a * d + i]
                         y = Y[b, i]
