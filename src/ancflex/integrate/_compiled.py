@@ -456,6 +456,8 @@ def _band_ldlt(L, bw):
     half the work; returns ``min|pivot| / max|pivot|``.  Used when the description marks
     the iteration matrix symmetric (``ray[5]``: reduced models, symmetrised tangents)."""
     n = L.shape[0]
+    w = L.shape[1]
+    Lf = L.reshape(n * w)
     pmin = np.inf
     pmax = 0.0
     for k in range(n):
@@ -466,17 +468,17 @@ def _band_ldlt(L, bw):
         if piv == 0.0:
             return 0.0
         i1 = min(n, k + bw + 1)
-        rk = L[k, bw:bw + i1 - k]                  # U[k, k:i1]
+        # flat unsigned offsets: no negative-index wraparound tests in the inner loop
+        kb = np.uint64(k * w + bw)                 # U[k, k] in Lf
         for i in range(k + 1, i1):
-            lik = rk[i - k] / piv                  # L[i, k] = U[k, i] / U[k, k]
+            lik = Lf[kb + np.uint64(i - k)] / piv  # L[i, k] = U[k, i] / U[k, k]
             L[i, bw + k - i] = lik
             if lik == 0.0:
                 continue
-            m = i1 - i
-            ri = L[i, bw:bw + m]                   # upper part of row i
-            ki = rk[i - k:i - k + m]
-            for t in range(m):
-                ri[t] -= lik * ki[t]
+            ib = np.uint64(i * w + bw)             # U[i, i]: the upper part of row i
+            kk = kb + np.uint64(i - k)
+            for t in range(np.uint64(i1 - i)):
+                Lf[ib + t] -= lik * Lf[kk + t]
     if n == 0:
         return 1.0
     return pmin / pmax if pmax > 0.0 else 0.0
@@ -485,8 +487,9 @@ def _band_ldlt(L, bw):
 @njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
 def _band_solve_fm(L, bw, b):
     """:func:`_band_solve` with reassociated (vectorised) row sums: used for the dense
-    matrices of vector reduced models only (``dim = 1`` in the description), so the
-    round-off of every other system stays as it was."""
+    matrices of reduced models only (vector models: ``dim = 1`` in the description;
+    symmetric reduced models: ``ray[5]``), so the round-off of every other system stays as
+    it was."""
     n = b.size
     for i in range(n):
         k0 = max(0, i - bw)
@@ -746,7 +749,7 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
-        if sysd[8][4] == 1.0:
+        if sysd[8][4] == 1.0 or sysd[8].size > 5:      # vector / symmetric reduced models
             _band_solve_fm(LU, bw, xf)
         else:
             _band_solve(LU, bw, xf)
