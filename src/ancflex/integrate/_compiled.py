@@ -749,7 +749,7 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
-        if sysd[8][4] == 1.0 or sysd[8].size > 5:      # vector / symmetric reduced models
+        if sysd[8][4] == 1.0 or (sysd[8].size > 5 and sysd[8][5] != 0.0):  # reduced models
             _band_solve_fm(LU, bw, xf)
         else:
             _band_solve(LU, bw, xf)
