@@ -94,6 +94,45 @@ def test_point_kernel_equals_python_force_tangent_energy(train):
         assert abs(tensor_energy(e, desc.ten) - U0) <= 1e-12 * abs(U0)
 
 
+@pytest.mark.parametrize("modes", [0, 1, 3])
+def test_point_kernel_column_split(train, modes):
+    """The kernel splits the basis into Kronecker triples (boundary constraint modes and
+    Kronecker modes: one scalar field per direction) and general columns; with an odd
+    number of scalars and without Kronecker modes the force, tangent and energy are still
+    those of the Python ECSW force, and the split finds every Kronecker column."""
+    from numba import njit
+
+    from ancflex.integrate import _compiled as C
+    from ancflex.reduction._tensors_compiled import _split_columns, tensor_force_tangent
+
+    @njit
+    def force_tangent(e, ten, F, Ab, bw):
+        return tensor_force_tangent(e, ten, F, Ab, bw, 1.0, True)
+
+    model, _ = _plate(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        red = reduce_vector(model, boundary=SEED, modes=modes,
+                            vector=[VectorPOD([train], n_vectors=9)])
+    red.hyper_reduce([train], tol=1e-2, level="point")
+    ec = red.nonlinear
+    scols, vcols = _split_columns(ec.points.A)
+    # 2 boundary nodes x 4 scalar kinds + the Kronecker modes, each copied to x, y, z
+    assert scols.shape == (8 + modes, 3)
+    assert vcols.size == 9
+    assert np.array_equal(np.sort(np.concatenate([scols.ravel(), vcols])), np.arange(red.ndof))
+    desc = C.describe(red)
+    n = red.ndof
+    e = red.e_ref + 0.05 * np.random.default_rng(5).standard_normal(n)
+    F0, K0 = ec.force_and_tangent(e)
+    F, Ab = np.zeros(n), np.zeros((n, 2 * n - 1))
+    U = force_tangent(e, desc.ten, F, Ab, n - 1)
+    K = np.array([Ab[i, n - 1 - i:2 * n - 1 - i] for i in range(n)])
+    assert np.abs(F - F0).max() <= 1e-12 * np.abs(F0).max()
+    assert np.abs(K - K0).max() <= 1e-12 * np.abs(K0).max()
+    assert abs(U - ec.energy(e)) <= 1e-12 * abs(ec.energy(e))
+
+
 @pytest.mark.parametrize("newton", ["modified", "full"])
 def test_point_ecsw_falling_plate_same_trajectory(train, newton):
     runs = []
@@ -125,3 +164,39 @@ def test_other_vector_forces_keep_the_python_path(train, caplog):
     red.nonlinear = VectorProjectedForce(red)
     with pytest.raises(InputError, match="VectorProjectedForce"):
         GeneralizedAlpha(red, 0.0, 1e-3, 1e-3, compiled=True)
+
+
+@pytest.mark.parametrize("n, bw", [(33, 32), (40, 7), (1, 0)])
+def test_symmetric_band_factorisation_equals_lu(n, bw):
+    """The LDL^T used for the symmetric iteration matrices of reduced models gives the
+    factors of the band LU (U = D L^T in the same storage) and solves A x = b."""
+    from numba import njit
+
+    from ancflex.integrate import _compiled as C
+
+    @njit
+    def factor(L, bw, sym):
+        return C._band_ldlt(L, bw) if sym else C._band_lu(L, bw)
+
+    @njit
+    def solve(L, bw, b):
+        C._band_solve(L, bw, b)
+
+    rng = np.random.default_rng(n + bw)
+    A = np.zeros((n, n))
+    for i in range(n):
+        for j in range(max(0, i - bw), i + 1):
+            A[i, j] = A[j, i] = rng.standard_normal()
+    A += (2.0 * bw + 2.0) * np.eye(n)          # pivots away from zero (no pivoting)
+    Ab = np.zeros((n, 2 * bw + 1))
+    for i in range(n):
+        for j in range(max(0, i - bw), min(n, i + bw + 1)):
+            Ab[i, bw + j - i] = A[i, j]
+    L1, L2 = Ab.copy(), Ab.copy()
+    r1, r2 = factor(L1, bw, False), factor(L2, bw, True)
+    assert r2 == pytest.approx(r1, rel=1e-13)
+    assert np.abs(L1 - L2).max() <= 1e-13 * np.abs(L1).max()
+    b = rng.standard_normal(n)
+    x = b.copy()
+    solve(L2, bw, x)
+    assert np.abs(A @ x - b).max() <= 1e-12 * np.abs(b).max()

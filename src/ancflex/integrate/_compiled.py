@@ -78,7 +78,7 @@ class CompiledSystem:
 
     ``sysd`` is the tuple handed to the compiled code: ``(Mb, Kcb, qref, kshift, f0, Fvar,
     eref, Fpot, ray, Msb, Kcsb)`` (``ray = [alpha, beta, e_ref is q_ref, scalar band width,
-    dim]``; ``Msb``, ``Kcsb`` the scalar bands of ``M = m ⊗ I``, ``K_c = k ⊗ I``); ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
+    dim(, symmetric iteration matrix: factorised by LDL^T)]``; ``Msb``, ``Kcsb`` the scalar bands of ``M = m ⊗ I``, ``K_c = k ⊗ I``); ``cab`` / ``ten`` the kernel data; ``constraints`` a callable
     returning the active-set description (:class:`CompiledConstraints` or a reason string).
     """
 
@@ -276,9 +276,12 @@ def _describe_reduced(red) -> CompiledSystem | str:
     a, b = model.rayleigh
     ms, ks = red.m_scalar_reduced, red.k_scalar_reduced
     bws = ms.shape[0] - 1
+    # band LDL^T only for a symmetric iteration matrix: the floor's friction and the drag
+    # (its direction depends on the slope) give non-symmetric Jacobians, kept on the band LU
+    symmetric = 0.0 if ext[-1].any() else 1.0
     sysd = (_band_of(M, n, bw), _band_of(Kc, n, bw), np.zeros(n), np.array(red._fc0, dtype=float),
             f0, np.ascontiguousarray(Fvar), np.array(red.e_ref, dtype=float), Fpot,
-            np.array([float(a), float(b), 0.0, float(bws), float(model.dim)]),
+            np.array([float(a), float(b), 0.0, float(bws), float(model.dim), symmetric]),
             _band_of(ms, ms.shape[0], bws), _band_of(ks, ks.shape[0], bws), ext)
 
     def cons():
@@ -324,7 +327,7 @@ def describe_vector_reduced(red) -> CompiledSystem | str:
     e_ref = np.array(red.e_ref, dtype=float)
     kshift = np.array(red._fc0, dtype=float) - red.constant_stiffness() @ e_ref
     sysd = (Mb, Kcb, e_ref, kshift, f0, np.ascontiguousarray(Fvar), e_ref.copy(), Fpot,
-            np.array([float(a), float(b), 1.0, float(bw), 1.0]), Mb, Kcb)
+            np.array([float(a), float(b), 1.0, float(bw), 1.0, 1.0]), Mb, Kcb)
 
     def cons():
         return _coordinate_constraints(model, red.reduced_dofs,
@@ -543,11 +546,47 @@ def _band_lu(L, bw):
     return pmin / pmax if pmax > 0.0 else 0.0
 
 
+@njit(cache=True, no_cpython_wrapper=True)
+def _band_ldlt(L, bw):
+    """:func:`_band_lu` of a symmetric band matrix: the same factors (``U = D L^T``, stored
+    as by :func:`_band_lu`, so :func:`_band_solve` applies) from the upper triangle only,
+    half the work; returns ``min|pivot| / max|pivot|``.  Used when the description marks
+    the iteration matrix symmetric (``ray[5]``: reduced models, symmetrised tangents)."""
+    n = L.shape[0]
+    w = L.shape[1]
+    Lf = L.reshape(n * w)
+    pmin = np.inf
+    pmax = 0.0
+    for k in range(n):
+        piv = L[k, bw]
+        ap = abs(piv)
+        pmin = min(pmin, ap)
+        pmax = max(pmax, ap)
+        if piv == 0.0:
+            return 0.0
+        i1 = min(n, k + bw + 1)
+        # flat unsigned offsets: no negative-index wraparound tests in the inner loop
+        kb = np.uint64(k * w + bw)                 # U[k, k] in Lf
+        for i in range(k + 1, i1):
+            lik = Lf[kb + np.uint64(i - k)] / piv  # L[i, k] = U[k, i] / U[k, k]
+            L[i, bw + k - i] = lik
+            if lik == 0.0:
+                continue
+            ib = np.uint64(i * w + bw)             # U[i, i]: the upper part of row i
+            kk = kb + np.uint64(i - k)
+            for t in range(np.uint64(i1 - i)):
+                Lf[ib + t] -= lik * Lf[kk + t]
+    if n == 0:
+        return 1.0
+    return pmin / pmax if pmax > 0.0 else 0.0
+
+
 @njit(cache=True, fastmath={'reassoc', 'contract'}, no_cpython_wrapper=True)
 def _band_solve_fm(L, bw, b):
     """:func:`_band_solve` with reassociated (vectorised) row sums: used for the dense
-    matrices of vector reduced models only (``dim = 1`` in the description), so the
-    round-off of every other system stays as it was."""
+    matrices of reduced models only (vector models: ``dim = 1`` in the description;
+    symmetric reduced models: ``ray[5]``), so the round-off of every other system stays as
+    it was."""
     n = b.size
     for i in range(n):
         k0 = max(0, i - bw)
@@ -683,6 +722,8 @@ def _build(t1, q, v, s, gv, sysd, cab, ten, bw, cd, free, A, LU, diagA, work, sc
             j = free[jj]
             if abs(j - i) <= bw:
                 LU[ii, bw + jj - ii] = A[i, bw + j - i]
+    if ray.size > 5 and ray[5] != 0.0:
+        return _band_ldlt(LU, bw)
     return _band_lu(LU, bw)
 
 
@@ -807,7 +848,7 @@ def _newton(t0, q0, v0, a0, acc0, lam0, h, reuse, x1, xd1, amp1, sysd, cab, ten,
         for ii in range(free.size):
             i = free[ii]
             xf[ii] = -s * r[i] - Adq[i]
-        if sysd[8][4] == 1.0:
+        if sysd[8][4] == 1.0 or (sysd[8].size > 5 and sysd[8][5] != 0.0):  # reduced models
             _band_solve_fm(LU, bw, xf)
         else:
             _band_solve(LU, bw, xf)
