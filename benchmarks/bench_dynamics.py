@@ -16,7 +16,10 @@ eliminated; ``sparse_solve='direct'``: CHOLMOD per refresh, ``'pcg'``: conjugate
 preconditioned by the constant part; full and modified Newton) side by side, wall and CPU
 time, with the CPU ratio to the previous mesh, its growth per doubling of the coordinates
 (``ratio ** (1 / log2(ndof ratio))``; 2.0 = linear) and the growth of the cost per
-coordinate per doubling (1.0 = linear).  ``--cases`` picks paths.
+coordinate per doubling (1.0 = linear).  ``--cases`` picks paths; ``--orderings amd
+nested_dissection`` runs every case with each fill-reducing ordering of the CHOLMOD
+factorisations (``GeneralizedAlpha(ordering=...)``) side by side, and prints the CPU ratio
+of each ordering to the first.
 
 Run::
 
@@ -24,6 +27,8 @@ Run::
     .venv/bin/python benchmarks/bench_dynamics.py --quick             # n = 2, 4, 8, 16 only
     .venv/bin/python benchmarks/bench_dynamics.py --scaling 2 4 8 16 32 64   # ~10 min
     .venv/bin/python benchmarks/bench_dynamics.py --scaling 16 32 64 --cases "pcg, full"
+    .venv/bin/python benchmarks/bench_dynamics.py --scaling 16 32 64 \
+        --cases "direct, full" "direct, modified" --orderings amd nested_dissection
 """
 from __future__ import annotations
 
@@ -151,6 +156,8 @@ def steady(n: int, steps: int, warm: int = 2, h: float = 1e-3, **kw) -> dict:
         t2 = time.perf_counter()
         c2 = time.process_time()
     backend = ss.backend_used if ss is not None else "superlu (saddle)"
+    if ss is not None and ss.ordering_used is not None and "ordering" in kw:
+        backend += f" {ss.ordering_used[:3]}"      # the ordering CHOLMOD was given
     newton = (integ.n_newton - it0) / steps
     pcg = ((ss.n_pcg_iterations - pcg0) / max(integ.n_newton - it0, 1)) if ss is not None else 0.0
     return dict(ndof=m.ndof, step=(t2 - t1) / steps, cpu=(c2 - c1) / steps, setup=t1 - t0,
@@ -171,7 +178,8 @@ SCALING_CASES = {
 }
 
 
-def scaling_series(sizes, old_up_to: int = 16, cases=None) -> None:
+def scaling_series(sizes, old_up_to: int = 16, cases=None, orderings=None,
+                   repeat: int = 1) -> None:
     """Per-step cost, old path (SuperLU on the saddle system) against the eliminated one
     (direct: CHOLMOD per refresh; pcg: conjugate gradients preconditioned by the constant
     part), full and modified Newton; growth per doubling of coordinates of the CPU time per
@@ -183,16 +191,39 @@ def scaling_series(sizes, old_up_to: int = 16, cases=None) -> None:
           f"{'setup s':>8} {'ms/step':>8} {'cpu ms':>8} {'x prev':>6} {'/doubling':>9} "
           f"{'per coord':>9}")
     prev = {}
+    variants = []
+    for label, kw in SCALING_CASES.items():
+        if cases is not None and label not in cases:
+            continue
+        if orderings and not label.startswith("saddle"):
+            for o in orderings:
+                variants.append((f"{label}, {o[:6]}", dict(kw, ordering=o), label, o))
+        else:
+            variants.append((label, kw, label, None))
     for n in sizes:
-        for label, kw in SCALING_CASES.items():
-            if cases is not None and label not in cases:
+        first = {}
+        runs = {}
+        for _ in range(repeat):        # the variants alternate: the load hits them alike
+            for label, kw, case, order in variants:
+                if label.startswith("saddle") and n > old_up_to:
+                    continue
+                # modified Newton refreshes every few steps: time more steps to average that in
+                steps = STEADY_STEPS[n] * (3 if kw.get("newton") == "modified" else 1)
+                runs.setdefault(label, []).append(steady(n, steps, **kw))
+        for label, kw, case, order in variants:
+            if label not in runs:
                 continue
-            if label.startswith("saddle") and n > old_up_to:
-                continue
-            # modified Newton refreshes every few steps: time more steps to average that in
-            steps = STEADY_STEPS[n] * (3 if kw.get("newton") == "modified" else 1)
-            r = steady(n, steps, **kw)
+            rs = runs[label]
+            r = min(rs, key=lambda x: x["cpu"])          # best of repeat (CPU)
+            spread = max(x["cpu"] for x in rs) / r["cpu"]
             name = f"{label} [{r['backend']}]"
+            if order is not None:
+                if case not in first:
+                    first[case] = r["cpu"]
+                else:
+                    name += f" {r['cpu'] / first[case]:.3f}x"
+            if repeat > 1:
+                name += f" (spread {spread:.2f})"
             grow = per_d = per_c = ""
             if label in prev:
                 ratio = r["cpu"] / prev[label][0]
@@ -213,9 +244,16 @@ def main() -> None:
                     help="only the per-step scaling series for these meshes (e.g. 2 4 8 16 32 64)")
     ap.add_argument("--cases", nargs="+", default=None, choices=list(SCALING_CASES),
                     help="with --scaling: only these paths")
+    ap.add_argument("--orderings", nargs="+", default=None,
+                    choices=("auto", "amd", "nested_dissection"),
+                    help="with --scaling: run each case with these CHOLMOD orderings side by side")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="with --scaling: best of this many runs (alternating the paths), "
+                         "with the spread max / min")
     args = ap.parse_args()
     if args.scaling is not None:
-        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64), cases=args.cases)
+        scaling_series(args.scaling or (2, 4, 8, 16, 32, 64), cases=args.cases,
+                       orderings=args.orderings, repeat=args.repeat)
         return
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     print(f"BLAS pools: {blas}")

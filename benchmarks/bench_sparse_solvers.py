@@ -27,7 +27,9 @@ Two more studies:
   ``options['nmethods'] = 1``; the cvxopt build has no METIS): a geometric nested
   dissection (recursive coordinate bisection of the node positions, separator = the nodes
   of one half next to the other), a graph nested dissection by level sets (no coordinates)
-  and reverse Cuthill-McKee, on the scalar matrix ``p`` and on ``A``.
+  and reverse Cuthill-McKee, on the scalar matrix ``p`` and on ``A``.  The two nested
+  dissections are the library's (:mod:`ancflex.solvers.ordering`; the geometric one is what
+  ``ordering='nested_dissection'`` uses).
 
     python benchmarks/bench_sparse_solvers.py [--sizes 16 32 64] [--repeat 3] [--pcg] [--orderings]
 """
@@ -43,6 +45,7 @@ from threadpoolctl import threadpool_limits
 
 from ancflex import Material, Model, rectangular_plate
 from ancflex.integrate.newton import SPLU_OPTIONS, saddle_matrix
+from ancflex.solvers.ordering import levelset_order, rcb_order
 
 
 def falling_plate(n: int) -> Model:
@@ -160,65 +163,6 @@ def cpu_best(fn, repeat):
         out = fn()
         tb = min(tb, time.process_time() - t0)
     return tb, out
-
-
-def rcb_order(G: sp.csr_matrix, X: np.ndarray, leaf: int = 32) -> np.ndarray:
-    """Geometric nested dissection: split at the median of the longer extent of the
-    positions ``X`` (one row per unknown); the separator is the unknowns of the lower half
-    coupled to the upper half; parts first, separators last."""
-    G = sp.csr_matrix((np.ones(G.nnz), G.indices, G.indptr), shape=G.shape)
-    out = []
-
-    def rec(V):
-        if V.size <= leaf:
-            out.append(V)
-            return
-        x = X[V]
-        ax = int(np.argmax(x.max(0) - x.min(0)))
-        lo = x[:, ax] <= np.median(x[:, ax])
-        if lo.all() or not lo.any():
-            out.append(V)
-            return
-        hi = np.zeros(G.shape[0])
-        hi[V[~lo]] = 1.0
-        touch = (G[V[lo]] @ hi) > 0
-        rec(V[lo][~touch])
-        rec(V[~lo])
-        out.append(V[lo][touch])
-    rec(np.arange(G.shape[0]))
-    return np.concatenate(out)
-
-
-def levelset_order(G: sp.csr_matrix, leaf: int = 64) -> np.ndarray:
-    """Graph nested dissection without coordinates: the middle level of a breadth-first level
-    structure from a pseudo-peripheral node is the separator."""
-    from scipy.sparse import csgraph
-    G = sp.csr_matrix((np.ones(G.nnz), G.indices, G.indptr), shape=G.shape)
-    out = []
-
-    def rec(V):
-        if V.size <= leaf:
-            out.append(V)
-            return
-        sub = G[V][:, V]
-        nc, lab = csgraph.connected_components(sub, directed=False)
-        if nc > 1:
-            for c in range(nc):
-                rec(V[lab == c])
-            return
-        src = 0
-        for _ in range(2):
-            src = int(np.argmax(csgraph.shortest_path(sub, unweighted=True, indices=src)))
-        d = csgraph.shortest_path(sub, unweighted=True, indices=src).astype(int)
-        mid = int(np.searchsorted(np.cumsum(np.bincount(d)), V.size / 2))
-        if mid == 0 or mid >= d.max():
-            out.append(V)
-            return
-        rec(V[d < mid])
-        rec(V[d > mid])
-        out.append(V[d == mid])
-    rec(np.arange(G.shape[0]))
-    return np.concatenate(out)
 
 
 def orderings(sizes, repeat) -> None:

@@ -392,6 +392,19 @@ class Model:
         """``q0``: the stress-free reference, shape (ndof,)."""
         return self.reference_coordinates_scalar().ravel()
 
+    def dof_positions(self) -> np.ndarray:
+        """The reference position of every coordinate, shape (ndof, dim): each ANCF coordinate
+        (position and gradient components alike) gets its node's reference position (the
+        ``'r'`` coordinate of the node; a node without one: its first).  Used by the sparse
+        solver's geometric nested-dissection ordering (:mod:`ancflex.solvers.ordering`)."""
+        ref = self.reference_coordinates_scalar()
+        pos_scalar = np.empty((self.nscalar,), dtype=np.int64)
+        for node, kinds in enumerate(self.node_kinds):
+            first = self._node_first[node]
+            at = first + (kinds.index("r") if "r" in kinds else 0)
+            pos_scalar[first:first + len(kinds)] = at
+        return np.repeat(ref[pos_scalar], self.dim, axis=0)
+
     def finalize(self) -> None:
         """Assemble the constant matrices and the block pattern of the tangent (once)."""
         if self._final:

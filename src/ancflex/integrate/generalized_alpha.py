@@ -90,6 +90,7 @@ import scipy.sparse as sp
 
 from ..errors import AncflexWarning, InputError
 from ..solvers._sparse import PCG_MAXITER, PCG_RTOL, PCG_WTOL, SparseIterationSolver, check_method
+from ..solvers.ordering import check_ordering
 from . import newton as _nw
 from .base import Integrator, State
 from .newton import LinearSolver, NewtonFailure, saddle_matrix, to_dense, weighted_max_norm
@@ -178,6 +179,15 @@ class GeneralizedAlpha(Integrator):
         the tolerance.
     pcg_maxiter : int
         PCG iterations per solve before the fall-back to the direct factorisation.
+    ordering : {'auto', 'amd', 'nested_dissection'}
+        Sparse path with fixed coordinates eliminated only: the fill-reducing ordering of the
+        CHOLMOD factorisations (the iteration matrix, and the PCG preconditioner).  'amd':
+        CHOLMOD's own; 'nested_dissection': a geometric nested dissection (recursive
+        coordinate bisection) of the free coordinates by their reference positions
+        (``system.dof_positions()``, which full models have and reduced ones do not),
+        computed once per set of fixed coordinates (:mod:`ancflex.solvers.ordering`);
+        'auto' (default): nested dissection from ``ND_AUTO_MIN_NDOF`` (10000) free
+        coordinates on when the system has positions, else AMD.  See ``docs/dynamics.md``.
 
     Examples
     --------
@@ -194,9 +204,15 @@ class GeneralizedAlpha(Integrator):
                  compiled: bool | str = "auto", regrow_check: bool = True,
                  sparse_solve: str = "auto",
                  pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
-                 pcg_wtol: float = PCG_WTOL, **options):
+                 pcg_wtol: float = PCG_WTOL, ordering: str = "auto", **options):
         check_method("direct" if sparse_solve == "auto" else sparse_solve, pcg_rtol, pcg_maxiter,
                      pcg_wtol=pcg_wtol)
+        self.ordering = check_ordering(ordering)
+        dp = getattr(system, "dof_positions", None)
+        if ordering == "nested_dissection" and not callable(dp):
+            raise InputError("ordering='nested_dissection' needs a system with dof_positions() "
+                             "(full models; a reduced model has none): use 'amd' or 'auto'")
+        self._dof_positions = dp if callable(dp) else None
         self.sparse_solve_option = sparse_solve
         self.pcg_rtol, self.pcg_maxiter = float(pcg_rtol), int(pcg_maxiter)
         self.pcg_wtol = float(pcg_wtol)
@@ -257,7 +273,7 @@ class GeneralizedAlpha(Integrator):
         return dict(rho_inf=self.rho_inf, alpha_m=self.alpha_m, alpha_f=self.alpha_f,
                     beta=self.beta, gamma=self.gamma, start=self.start, newton=self.newton,
                     rtol=self.rtol, atol=self.atol, linear_solver=self.linear_solver,
-                    sparse_solve=self.sparse_solve)
+                    sparse_solve=self.sparse_solve, ordering=self.ordering)
 
     # ------------------------------------------------------------------ start / restart
     def _start_state(self, t, q, v, perturbed: bool | None = None) -> State:
@@ -393,7 +409,9 @@ class GeneralizedAlpha(Integrator):
             if self._sparse_solver is None:
                 self._sparse_solver = SparseIterationSolver(
                     method=self.sparse_solve, pcg_rtol=self.pcg_rtol, pcg_maxiter=self.pcg_maxiter,
-                    auto_switch=self._pcg_auto, pcg_wtol=self.pcg_wtol)
+                    auto_switch=self._pcg_auto, pcg_wtol=self.pcg_wtol, ordering=self.ordering,
+                    positions=(self._dof_positions() if self._dof_positions is not None
+                               and self.ordering != "amd" else None))
             constant = None
             if self.sparse_solve == "pcg":   # the preconditioner: M + s K_c + s gv D_c
                 constant = [(self.M, 1.0), (self._Kc, s)]

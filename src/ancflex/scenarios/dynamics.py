@@ -13,7 +13,7 @@ Tables (every key is documented in ``docs/dynamics.md``; unknown keys raise)
 ``[dynamics]``  t_end (required), h (required), t0 = 0, rho_inf = 0.8, newton = 'full' |
                 'modified', rtol = 1e-8, atol = 1e-10, maxiter = 10, min_step = h / 1024,
                 linear_solver = 'auto' | 'dense' | 'sparse', sparse_solve = 'auto' | 'direct' |
-                'pcg', start = 'perturbed' |
+                'pcg', ordering = 'auto' | 'amd' | 'nested_dissection', start = 'perturbed' |
                 'consistent', output = 1 (write every n-th step), progress = true
 ``[damping]``   alpha [1/s], beta [s]: Rayleigh damping ``D = alpha M + beta K_c``, where
                 ``K_c`` is the constant (bending) stiffness only; the membrane / axial
@@ -83,6 +83,7 @@ def _dynamics(t: Table) -> dict:
                           check=lambda v: None if 0 < v <= h else f"must be in (0, h = {h}], got {v}"),
         "linear_solver": t.get("linear_solver", str, "auto", choices=("auto", "dense", "sparse")),
         "sparse_solve": t.get("sparse_solve", str, "auto", choices=("auto", "direct", "pcg")),
+        "ordering": t.get("ordering", str, "auto", choices=("auto", "amd", "nested_dissection")),
         "start": t.get("start", str, "perturbed", choices=("perturbed", "consistent")),
         "output": t.get("output", int, 1, check=at_least(1)),
         "progress": t.get("progress", bool, True),
@@ -403,7 +404,7 @@ def build_run(sc: Scenario, *, controlled_ok: bool = False) -> Run:
         model.set_initial_velocity(_initial_velocities(model, sc.sections.get("initial_velocity", []),
                                                        drives, dyn["t0"]))
     options = {k: dyn[k] for k in ("rho_inf", "newton", "rtol", "atol", "maxiter", "min_step",
-                                   "linear_solver", "sparse_solve", "start")}
+                                   "linear_solver", "sparse_solve", "ordering", "start")}
     from .reduction import build_system, reduced_event  # [reduction]: the reduced model
     system = build_system(sc, model)
     if system is not model:

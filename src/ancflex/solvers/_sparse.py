@@ -31,6 +31,12 @@ steps (the sparsity patterns), and per factorisation does only numerical work:
   done once per pattern and re-used by every numerical factorisation.  A matrix that is not
   positive definite (a Cholesky failure), a non-symmetric one, one with general constraint
   rows or a machine without cvxopt uses SuperLU (``scipy.sparse.linalg.splu``).
+* **Fill-reducing ordering** (``ordering``, :mod:`ancflex.solvers.ordering`).  CHOLMOD
+  orders by AMD, or, with ``ordering='nested_dissection'`` (or 'auto' from
+  ``ND_AUTO_MIN_NDOF`` free coordinates on) and the positions of the coordinates given
+  (``positions``, ``system.dof_positions()``), by a geometric nested dissection of the free
+  coordinates computed once per fixed set and passed to the symbolic analysis; the PCG
+  preconditioner's scalar factor uses it too.
 
 * **Preconditioned conjugate gradients on a constant preconditioner** (``method='pcg'``).
   The caller may pass the *constant* part of ``A`` (``constant=[(M, 1), (K_c, s), (D, s
@@ -60,6 +66,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import SingularSystemError
+from .ordering import ND_LEAF, check_ordering, cholmod_symbolic, rcb_order, resolve_ordering
 
 #: ``A`` counts as symmetric when ``max |A - A^T| <= SYMMETRY_RTOL * max |A|``
 SYMMETRY_RTOL = 1e-12
@@ -318,6 +325,16 @@ class _Elimination:
         self.Fcol_c = np.searchsorted(fixed, c[keepF_c])
         self.symbolic = None       # CHOLMOD symbolic factor (per pattern, re-used)
         self.cvx_matrix = None
+        self.perm = None           # the nested-dissection permutation of the free set
+        self.ordering = None       # 'amd' | 'nested_dissection' (the symbolic analysis')
+
+    def nd_permutation(self, positions: np.ndarray) -> np.ndarray:
+        """Geometric nested dissection of ``A_ff``'s pattern (computed once)."""
+        if self.perm is None:
+            G = sp.csc_matrix((np.ones(self.ff_rows.size), self.ff_rows, self.ff_colptr),
+                              shape=(self.free.size, self.free.size))
+            self.perm = rcb_order(G, positions[self.free], leaf=ND_LEAF)
+        return self.perm
 
     def A_ff(self, data) -> sp.csc_matrix:
         nf = self.free.size
@@ -334,7 +351,8 @@ class _KronFactor:
     backend = "cholmod"
 
     @classmethod
-    def build(cls, constant, E: _Elimination, d: int = 3):
+    def build(cls, constant, E: _Elimination, d: int = 3, ordering: str = "amd",
+              positions: np.ndarray | None = None):
         n = E.free.size + E.fixed.size
         if n % d or (E.fixed.size and (E.fixed.size % d or np.any(
                 E.fixed.reshape(-1, d) != E.fixed.reshape(-1, d)[:, :1] + np.arange(d)))):
@@ -365,8 +383,12 @@ class _KronFactor:
         cvxopt, chm = _cholmod()
         A = cvxopt.spmatrix(sf.data, sf.row.astype(np.int64), sf.col.astype(np.int64),
                             (free_s.size, free_s.size))
+        self.ordering = resolve_ordering(ordering, E.free.size, positions is not None)
+        perm = None
+        if self.ordering == "nested_dissection":
+            perm = rcb_order(s[free_s][:, free_s], positions[free_s * d], leaf=ND_LEAF)
         try:
-            self._F = chm.symbolic(A, uplo="L")
+            self._F = cholmod_symbolic(chm, A, perm)
             chm.numeric(A, self._F)
         except ArithmeticError:
             return None
@@ -391,8 +413,18 @@ class SparseIterationSolver:
 
     def __init__(self, what: str = "iteration matrix", *, method: str = "direct",
                  pcg_rtol: float = PCG_RTOL, pcg_maxiter: int = PCG_MAXITER,
-                 auto_switch: bool = False, pcg_wtol: float = PCG_WTOL):
+                 auto_switch: bool = False, pcg_wtol: float = PCG_WTOL,
+                 ordering: str = "auto", positions: np.ndarray | None = None):
         check_method(method, pcg_rtol, pcg_maxiter, pcg_wtol=pcg_wtol)
+        #: fill-reducing ordering of the CHOLMOD factorisations ('auto' | 'amd' |
+        #: 'nested_dissection', :mod:`ancflex.solvers.ordering`) and the positions (n, dim)
+        #: of the coordinates it needs for nested dissection
+        self.ordering = check_ordering(ordering)
+        self.positions = None if positions is None else np.asarray(positions, dtype=float)
+        if self.positions is not None and self.positions.ndim != 2:
+            from ..errors import InputError
+            raise InputError(f"positions must have shape (ndof, dim), got {self.positions.shape}")
+        self.ordering_used: str | None = None  # the last symbolic analysis' ordering
         self.pcg_wtol = float(pcg_wtol)
         self.what = what
         self.method = method
@@ -423,10 +455,13 @@ class SparseIterationSolver:
             if len(self._pre) > 8:         # step sizes come and go: keep a few
                 self._pre.clear()
             self.n_preconditioner_factorizations += 1
-            pre = _KronFactor.build(constant, E)
+            pre = _KronFactor.build(constant, E, ordering=self.ordering,
+                                    positions=self.positions)
             if pre is None:
                 if self._pre_solver is None:
-                    self._pre_solver = SparseIterationSolver(f"constant part of the {self.what}")
+                    self._pre_solver = SparseIterationSolver(
+                        f"constant part of the {self.what}", ordering=self.ordering,
+                        positions=self.positions)
                 f = self._pre_solver.factor(constant, Cq)
                 if (f.backend == "cholmod" and f.E.free.size == E.free.size
                         and np.array_equal(f.E.free, E.free)):
@@ -563,7 +598,16 @@ class EliminatedFactor:
         A.V = vals
         try:
             if E.symbolic is None:
-                E.symbolic = chm.symbolic(A, uplo="L")
+                own = self.owner
+                pos = own.positions
+                if pos is not None and pos.shape[0] != self.n:
+                    from ..errors import InputError
+                    raise InputError(f"positions has {pos.shape[0]} rows for a matrix of "
+                                     f"{self.n} coordinates")
+                E.ordering = resolve_ordering(own.ordering, E.free.size, pos is not None)
+                perm = E.nd_permutation(pos) if E.ordering == "nested_dissection" else None
+                E.symbolic = cholmod_symbolic(chm, A, perm)
+                own.ordering_used = E.ordering
             chm.numeric(A, E.symbolic)
         except ArithmeticError:
             # not positive definite (or singular): SuperLU decides; analyse afresh next time
