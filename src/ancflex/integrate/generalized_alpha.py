@@ -187,7 +187,9 @@ class GeneralizedAlpha(Integrator):
         (``system.dof_positions()``, which full models have and reduced ones do not),
         computed once per set of fixed coordinates (:mod:`ancflex.solvers.ordering`);
         'auto' (default): nested dissection from ``ND_AUTO_MIN_NDOF`` (10000) free
-        coordinates on when the system has positions, else AMD.  See ``docs/dynamics.md``.
+        coordinates on when the system has positions, else AMD (the scalar PCG
+        preconditioner keeps AMD with 'auto': measured no faster with nested dissection).
+        See ``docs/dynamics.md``, "Orderings".
 
     Examples
     --------

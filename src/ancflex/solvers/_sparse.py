@@ -35,8 +35,9 @@ steps (the sparsity patterns), and per factorisation does only numerical work:
   orders by AMD, or, with ``ordering='nested_dissection'`` (or 'auto' from
   ``ND_AUTO_MIN_NDOF`` free coordinates on) and the positions of the coordinates given
   (``positions``, ``system.dof_positions()``), by a geometric nested dissection of the free
-  coordinates computed once per fixed set and passed to the symbolic analysis; the PCG
-  preconditioner's scalar factor uses it too.
+  coordinates computed once per fixed set and passed to the symbolic analysis.  The PCG
+  preconditioner's scalar factor uses it with an explicit 'nested_dissection' only ('auto'
+  keeps AMD there: more fill on the scalar matrix, measured 3 % slower).
 
 * **Preconditioned conjugate gradients on a constant preconditioner** (``method='pcg'``).
   The caller may pass the *constant* part of ``A`` (``constant=[(M, 1), (K_c, s), (D, s
@@ -383,7 +384,10 @@ class _KronFactor:
         cvxopt, chm = _cholmod()
         A = cvxopt.spmatrix(sf.data, sf.row.astype(np.int64), sf.col.astype(np.int64),
                             (free_s.size, free_s.size))
-        self.ordering = resolve_ordering(ordering, E.free.size, positions is not None)
+        # 'auto' keeps AMD here: on the scalar matrix nested dissection has more fill than AMD
+        # (64 x 64 plate: 1.99 M against 1.87 M) and PCG was 3 % slower with it
+        self.ordering = ("amd" if ordering == "auto"
+                         else resolve_ordering(ordering, E.free.size, positions is not None))
         perm = None
         if self.ordering == "nested_dissection":
             perm = rcb_order(s[free_s][:, free_s], positions[free_s * d], leaf=ND_LEAF)
