@@ -155,3 +155,16 @@ def test_scenario_key():
     with pytest.raises(ScenarioError, match="ordering"):
         build_run(load_scenario(EXAMPLES / "falling_plate.toml",
                                 overrides=["dynamics.ordering='metis'"]))
+
+
+def test_auto_threshold_direct_nd_preconditioner_amd(monkeypatch):
+    """'auto' from ND_AUTO_MIN_NDOF free coordinates on: nested dissection for the iteration
+    matrix, AMD kept for the scalar PCG preconditioner."""
+    from ancflex.solvers import ordering
+    monkeypatch.setattr(ordering, "ND_AUTO_MIN_NDOF", 100)
+    _, integ = integrator(n=3, ordering="auto")
+    assert integ._sparse_solver.ordering_used == "nested_dissection"
+    integ2 = GeneralizedAlpha(plate(n=3)[0], 0.0, 1.0, 1e-3, linear_solver="sparse",
+                              sparse_solve="pcg")
+    integ2.step()
+    assert integ2._lin.backend == "pcg" and integ2._lin._pre.ordering == "amd"
