@@ -168,3 +168,26 @@ def test_auto_threshold_direct_nd_preconditioner_amd(monkeypatch):
                               sparse_solve="pcg")
     integ2.step()
     assert integ2._lin.backend == "pcg" and integ2._lin._pre.ordering == "amd"
+
+
+def test_cholmod_uses_the_given_permutation():
+    """The permutation reaches CHOLMOD as given: a random order and the natural (banded) one
+    fill more than the nested dissection of a plate (with the permutation ignored all three
+    would be AMD's, equal)."""
+    import cvxopt
+    import cvxopt.cholmod as chm
+    import scipy.sparse as sp
+
+    from ancflex.solvers.ordering import cholmod_symbolic
+    m, integ = integrator(n=6)
+    lin = integ._lin
+    L = sp.tril(lin.E.A_ff(lin.data), format="coo")
+    fill = {}
+    rand = np.random.default_rng(0).permutation(L.shape[0])
+    for name, perm in (("nd", lin.E.perm), ("natural", np.arange(L.shape[0])), ("random", rand)):
+        A = cvxopt.spmatrix(L.data, L.row.astype(int), L.col.astype(int), L.shape)
+        F = cholmod_symbolic(chm, A, perm)
+        chm.numeric(A, F)
+        fill[name] = len(chm.getfactor(F).V)
+    assert fill["nd"] < fill["natural"] and 2 * fill["nd"] < fill["random"]
+    assert "nmethods" not in chm.options            # the option was restored
