@@ -58,6 +58,7 @@ from ..control.sampled import (
 )
 from ..drag import QuadraticDrag
 from ..elements.cable import Section
+from ..errors import ConvergenceError
 from ..floor_contact import FloorContact
 from ..integrate import simulate
 from ..io import plots
@@ -464,9 +465,18 @@ def design_plant(system, model: Model, foot: ClampDrive, tip: ClampDrive):
 
 
 def straight_through_foot(model: Model, foot: ClampDrive, q: np.ndarray) -> np.ndarray:
-    """The strip straight and unstrained, through the clamped ``foot`` along its locked
-    tangent (the zero-gravity equilibrium of the clamped strip; the start of the load
-    stepping towards the equilibrium under gravity)."""
+    """The strip straight and unstrained, through the clamped ``foot`` along the direction
+    of its locked tangent: the start of the load stepping towards the equilibrium under
+    gravity.
+
+    Every node gets the unit tangent; only the clamped node keeps the clamp's slope
+    ``q[foot.gdofs]``, whose length is the strip's stretch there when the clamp locked (a
+    dynamic state, e.g. ``1 - 1.4e-4`` in the seed-hardware gait).  Giving every node that
+    short slope (as before) compressed the whole straight strip axially (about 700 N of
+    internal force against 0.36 N of weight, far beyond buckling), and the load stepping
+    from there did not converge (two "redesign failed" in the seed-hardware gait,
+    docs/robot.md).  The clamp's own stretch is relaxed by the first Newton solve of
+    :func:`~ancflex.control.find_operating_point` (load factor 0)."""
     q0 = model.reference_coordinates()
     nodes = np.arange(len(model.node_kinds))
     ry = model.dofs(nodes, ("r",), [1])
@@ -478,7 +488,8 @@ def straight_through_foot(model: Model, foot: ClampDrive, q: np.ndarray) -> np.n
     r_f = q[foot.rdofs]
     for n, sn in zip(nodes, s, strict=True):
         out[model.dofs([n], ("r",))] = r_f + (sn - sf) * gh
-        out[model.dofs([n], ("r_x",))] = g
+        out[model.dofs([n], ("r_x",))] = gh
+    out[foot.gdofs] = g
     return out
 
 
@@ -693,8 +704,9 @@ class RobotController:
                 try:
                     self.designs.append(design_controller(self.cfg, self.design_system, self.model,
                                                           new, self.tip_unit, t=t, q=q))
-                except Exception as exc:   # keep the upright gains, say so
-                    self.log.append({"event": "redesign failed", "t": float(t), "error": str(exc)})
+                except (ConvergenceError, np.linalg.LinAlgError) as exc:   # keep the gains, say why
+                    self.log.append({"event": "redesign failed", "t": float(t),
+                                     "error": f"{type(exc).__name__}: {exc}"})
                     self._reuse_design(t, q, new)
             else:
                 self._reuse_design(t, q, new)
