@@ -170,9 +170,14 @@ def test_linear_model_matches_the_full_model(design):
 def test_designed_poles_are_placed(design):
     """The sampled (ZOH 500 Hz) closed loop has the first pair at +growth_rate and the carriage
     pair at -1.5 +- 1.5i; every other pole is stable."""
-    from ancflex.control.design import closed_loop_poles
     cfg, m, ctl, info = design
-    d = ctl.designs[0]
+    assert_poles_placed(ctl.designs[0], cfg)
+
+
+def assert_poles_placed(d, cfg):
+    """The first pair at +growth_rate, the carriage pair at the carriage poles (1e-7), every
+    other pole of the sampled closed loop stable."""
+    from ancflex.control.design import closed_loop_poles
     p = closed_loop_poles(d.lin.to_control(), d.K[None, :], dt=1.0 / cfg.sample_rate)
     for t in (complex(cfg.growth_rate, d.omega1.imag), complex(-cfg.carriage_poles[0], cfg.carriage_poles[1])):
         assert np.min(np.abs(p - t)) < 1e-7

@@ -71,15 +71,10 @@ def test_redesign_about_a_leaning_short_clamp_places_the_poles(robot, lean):
     has the first bending pair at +growth_rate and the carriage pair at -1.5 +- 1.5i, every
     other pole is stable; the free end leans with the foot (w > 0) by more than the rigid
     lean (gravity bends it further over)."""
-    from ancflex.control.design import closed_loop_poles
+    from .test_robot import assert_poles_placed
     cfg = robot[0]
     d, q = _design_leaning(robot, lean)
-    p = closed_loop_poles(d.lin.to_control(), d.K[None, :], dt=1.0 / cfg.sample_rate)
-    for t in (complex(cfg.growth_rate, d.omega1.imag), complex(-cfg.carriage_poles[0], cfg.carriage_poles[1])):
-        assert np.min(np.abs(p - t)) < 1e-7
-    placed = np.r_[d.design.targets, d.design.targets.conj()]
-    rest = p[np.min(np.abs(p[:, None] - placed[None, :]), axis=1) > 1e-6]
-    assert rest.size == p.size - 4 and np.all(rest.real < 0)
+    assert_poles_placed(d, cfg)
     assert d.y0[0] > cfg.length * math.sin(math.radians(lean))
 
 
