@@ -193,6 +193,19 @@ def _eval(q, v, ext, f, Ab, bw, s, sgv, want_k):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
+def _expand(T, q, v, qf, vf):
+    """``qf = T q``, ``vf = T v`` (a reduced model's state in full coordinates)."""
+    for a in range(T.shape[0]):
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(T.shape[1]):
+            s1 += T[a, i] * q[i]
+            s2 += T[a, i] * v[i]
+        qf[a] = s1
+        vf[a] = s2
+
+
+@njit(cache=True, no_cpython_wrapper=True)
 def extra_force(q, v, ext, f):
     """``f += F(q, v)`` (reduced: ``T^T F(T q, T v)``)."""
     flags = ext[_FLAGS]
@@ -203,15 +216,8 @@ def extra_force(q, v, ext, f):
         return
     T, qf, vf, ff = ext[8], ext[9], ext[10], ext[11]
     nf, nr = T.shape[0], T.shape[1]
-    for a in range(nf):
-        s1 = 0.0
-        s2 = 0.0
-        for i in range(nr):
-            s1 += T[a, i] * q[i]
-            s2 += T[a, i] * v[i]
-        qf[a] = s1
-        vf[a] = s2
-        ff[a] = 0.0
+    _expand(T, q, v, qf, vf)
+    ff[:] = 0.0
     _eval(qf, vf, ext, ff, ext[12], 0, 0.0, 0.0, False)
     for i in range(nr):
         acc = 0.0
@@ -232,14 +238,7 @@ def extra_tangent(q, v, ext, Ab, bw, s, sgv):
         return
     T, qf, vf, ff, Jb = ext[8], ext[9], ext[10], ext[11], ext[12]
     nf, nr = T.shape[0], T.shape[1]
-    for a in range(nf):
-        s1 = 0.0
-        s2 = 0.0
-        for i in range(nr):
-            s1 += T[a, i] * q[i]
-            s2 += T[a, i] * v[i]
-        qf[a] = s1
-        vf[a] = s2
+    _expand(T, q, v, qf, vf)
     Jb[:, :] = 0.0
     bwf = nf - 1
     _eval(qf, vf, ext, ff, Jb, bwf, s, sgv, True)
